@@ -1,0 +1,1 @@
+"""Orchestration, recording and run summaries for the sinus teleoperation workspace."""

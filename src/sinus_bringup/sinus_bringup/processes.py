@@ -1,0 +1,139 @@
+"""Starting, watching and stopping the graph's node processes, each in an isolated domain.
+
+Every run takes a ROS_DOMAIN_ID nobody else on the machine holds (a lock file per id) and
+localhost-only discovery, so two runs, or a run and a test, never see each other.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+LOCK_DIR = Path(os.environ.get("SINUS_DOMAIN_LOCK_DIR", "/tmp/sinus_ros_domains"))
+# Fast DDS maps domain ids to ports; 1..100 keeps well inside the valid range.
+DOMAIN_IDS = range(1, 101)
+
+
+class OrchestrationError(RuntimeError):
+    """A run that could not be carried out; the message says which node or step failed."""
+
+
+@contextlib.contextmanager
+def isolated_domain() -> Iterator[int]:
+    """Hold a ROS_DOMAIN_ID that no other run on this machine holds, while in the block."""
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    for domain in DOMAIN_IDS:
+        handle = (LOCK_DIR / f"{domain}.lock").open("w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        try:
+            yield domain
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
+        return
+    raise OrchestrationError(f"no free ROS_DOMAIN_ID in {DOMAIN_IDS}: too many runs at once")
+
+
+def ros_environment(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def executable(package: str, name: str) -> Path:
+    """The installed executable `lib/<package>/<name>`, the file `ros2 run` starts."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError as exc:
+        raise OrchestrationError(
+            f"package {package} is not installed; run 'make build' (and use ./env.sh)"
+        ) from exc
+    path = prefix / "lib" / package / name
+    if not os.access(path, os.X_OK):
+        raise OrchestrationError(f"{path}: no such executable; run 'make build'")
+    return path
+
+
+@dataclass
+class NodeProcess:
+    """One node running as its own process, its output in a log file."""
+
+    name: str
+    command: list[str]
+    log_path: Path
+    env: dict[str, str]
+    process: subprocess.Popen[bytes] | None = None
+    _log: IO[bytes] | None = field(default=None, repr=False)
+
+    def start(self) -> None:
+        self._log = self.log_path.open("wb")
+        self.process = subprocess.Popen(
+            self.command,
+            env=self.env,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,  # a Ctrl-C at the terminal reaches the orchestrator only
+        )
+
+    def poll(self) -> int | None:
+        assert self.process is not None
+        return self.process.poll()
+
+    def interrupt(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+
+    def wait(self, timeout_s: float) -> int | None:
+        """Exit code, or None when it did not exit in time (then it is killed)."""
+        assert self.process is not None
+        try:
+            return self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            return None
+        finally:
+            if self._log is not None:
+                self._log.close()
+
+    def kill(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.process.pid, signal.SIGKILL)
+            self.process.wait()
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+def wait_until(condition: object, deadline_s: float, period_s: float = 0.05) -> bool:
+    """Poll `condition()` until it is true or `deadline_s` of wall time passed."""
+    assert callable(condition)
+    end = time.monotonic() + deadline_s
+    while True:
+        if condition():
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(period_s)

@@ -1,0 +1,78 @@
+"""The recorder: every topic of the graph into a rosbag2 MCAP bag, as raw CDR.
+
+Subscriptions are raw (the payload is never deserialised) and use the graph's QoS; each
+topic's connection is added at its first message with the QoS its publishers offer, as
+ros2 bag record does. Counts go to <stats_dir>/recorder.json every `progress_period_s`
+of wall time and at the end, so the orchestration can tell when everything arrived.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rclpy.clock import Clock, ClockType
+from sinus_robot_sim.node_support import GraphNode, StartupError, run
+
+from sinus_bringup.bag_io import BagWriter, message_class
+from sinus_robot_sim import graph
+
+
+class RecorderNode(GraphNode):
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        bag = self.declare("bag_path", "", "rosbag2 directory to create (must not exist).")
+        period = self.declare(
+            "progress_period_s",
+            0.2,
+            "Wall-time period of the progress file [s].",
+            low=0.01,
+            high=60.0,
+        )
+        if not bag:
+            raise StartupError("parameter bag_path: empty; say where the bag goes")
+        if Path(bag).exists():
+            raise StartupError(
+                f"parameter bag_path: {bag} exists already; a bag is never overwritten"
+            )
+        self.writer = BagWriter(Path(bag))
+        self.writer.__enter__()
+        self.subscriptions_ = []
+        for topic in graph.ALL_TOPICS:
+            self.subscriptions_.append(
+                self.create_subscription(
+                    message_class(topic.msgtype),
+                    topic.name,
+                    self._callback(topic),
+                    topic.qos,
+                    raw=True,
+                )
+            )
+        self.create_timer(
+            float(period), self.write_stats, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def _callback(self, topic: graph.Topic):  # type: ignore[no-untyped-def]
+        writer = self.writer
+        name = topic.name
+        clock = self.get_clock()
+
+        def on_message(cdr: bytes) -> None:
+            if not writer.has_topic(name):
+                offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
+                writer.add_topic(name, topic.msgtype, offered or [topic.qos])
+            writer.write(name, clock.now().nanoseconds, cdr)
+            self.published[name] += 1  # "published" here: what this node recorded
+
+        return on_message
+
+    def destroy_node(self) -> None:
+        self.writer.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    raise SystemExit(run(RecorderNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,405 @@
+"""Run one scenario: every node as its own process, recorded to an MCAP bag.
+
+    ./env.sh python -m sinus_bringup.scenario --scenario normal --controller flc \
+        --duration 20 --out bags/normal_flc [--mode lockstep|realtime] [--seed N] [--rate HZ]
+
+Starts the recorder and the nodes (the executables `ros2 run` starts) in a ROS domain of
+their own, waits until the graph is connected, runs, stops every process with SIGINT,
+checks their exit codes, and writes DIR/bag/ and DIR/summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sinus_bringup import scenario_files
+from sinus_bringup.processes import (
+    NodeProcess,
+    OrchestrationError,
+    executable,
+    isolated_domain,
+    ros_environment,
+    wait_until,
+)
+from sinus_bringup.summary import bag_metrics, lost_messages
+from sinus_robot_sim import graph
+
+CONTROLLERS = ("flc",)
+MODES = ("lockstep", "realtime")
+
+# (node name, package, executable), in start order: the recorder first, so it is there
+# before anything publishes; the plant starts stepping only when asked.
+NODES = (
+    ("recorder", "sinus_bringup", "recorder"),
+    ("plant", "sinus_robot_sim", "plant_node"),
+    ("bridge", "sinus_robot_sim", "bridge_node"),
+    ("controller", "sinus_ftc_controller", "controller_node"),
+    ("master", "sinus_master_input", "master_node"),
+)
+
+# What "connected" means: per topic, at least this many publishers and subscriptions.
+EXPECTED_GRAPH = {
+    graph.CLOCK.name: (1, 2),
+    graph.MASTER_SETPOINT_JS.name: (1, 2),
+    graph.MASTER_SETPOINT_CP.name: (1, 1),
+    graph.PLANT_MEASURED_JS.name: (1, 2),
+    graph.MEASURED_JS.name: (1, 2),
+    graph.SERVO_JF.name: (1, 2),
+    graph.PLANT_SERVO_JF.name: (1, 2),
+    graph.PLANT_MEASURED_CP.name: (1, 1),
+    graph.PLANT_BACKBONE.name: (1, 1),
+    graph.DIAGNOSTICS.name: (2, 1),
+}
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    scenario: str
+    controller: str
+    duration_s: float | None
+    out: Path
+    mode: str = "lockstep"
+    seed: int = 0
+    rate_hz: float = 500.0
+    quiet: bool = False
+
+
+def node_parameters(
+    opts: RunOptions, scenario: scenario_files.Scenario, duration_s: float, run_dir: Path
+) -> dict[str, dict[str, Any]]:
+    """The parameters of every node, written to DIR/params.yaml and passed to the nodes."""
+    lockstep = opts.mode == "lockstep"
+    common = {"use_sim_time": lockstep, "stats_dir": str(run_dir / "stats")}
+    return {
+        "recorder": {**common, "bag_path": str(run_dir / "bag")},
+        "plant": {
+            **common,
+            "rate_hz": opts.rate_hz,
+            "seed": opts.seed,
+            "duration_s": duration_s if lockstep else 0.0,
+        },
+        "bridge": dict(common),
+        "controller": {**common, "controller": opts.controller},
+        "master": {
+            **common,
+            "trajectory": scenario.trajectory,
+            "seed": opts.seed,
+            "rate_hz": opts.rate_hz,
+        },
+    }
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())  # type: ignore[no-any-return]
+    except (OSError, ValueError):
+        return {}
+
+
+class Run:
+    """One run: its processes, its orchestration node, its files."""
+
+    def __init__(self, opts: RunOptions) -> None:
+        self.opts = opts
+        self.scenario = scenario_files.load(opts.scenario)
+        self.duration_s = opts.duration_s or self.scenario.duration_s
+        self.dir = opts.out
+        self.processes: list[NodeProcess] = []
+        self.steps = round(self.duration_s * opts.rate_hz)
+
+    def say(self, text: str) -> None:
+        if not self.opts.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    def prepare_dir(self) -> None:
+        if self.dir.exists() and any(self.dir.iterdir()):
+            raise OrchestrationError(
+                f"--out {self.dir}: exists and is not empty; runs are never overwritten"
+            )
+        for sub in ("stats", "logs"):
+            (self.dir / sub).mkdir(parents=True, exist_ok=True)
+
+    def execute(self) -> dict[str, Any]:
+        opts = self.opts
+        self.prepare_dir()
+        params = node_parameters(opts, self.scenario, self.duration_s, self.dir)
+        params_file = self.dir / "params.yaml"
+        params_file.write_text(
+            yaml.safe_dump(
+                {name: {"ros__parameters": values} for name, values in params.items()},
+                sort_keys=True,
+            )
+        )
+        wall_start = time.monotonic()
+        with isolated_domain() as domain:
+            env = ros_environment(domain)
+            self.say(
+                f"[scenario] {self.scenario.name} / {opts.controller} / {opts.mode}, "
+                f"{self.duration_s:g} s at {opts.rate_hz:g} Hz, seed {opts.seed}, "
+                f"ROS_DOMAIN_ID {domain}"
+            )
+            try:
+                for name, package, exe in NODES:
+                    command = [
+                        str(executable(package, exe)),
+                        "--ros-args",
+                        "-r",
+                        f"__node:={name}",
+                        "--params-file",
+                        str(params_file),
+                    ]
+                    proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", env)
+                    proc.start()
+                    self.processes.append(proc)
+                with _Orchestrator(env) as orchestrator:
+                    self.wait_connected(orchestrator)
+                    if opts.mode == "lockstep":
+                        orchestrator.start_plant()
+                        self.wait_lockstep_done()
+                    else:
+                        self.wait_realtime()
+                published = self.stop_nodes()
+            finally:
+                for proc in self.processes:
+                    proc.kill()
+        wall_s = time.monotonic() - wall_start
+        return self.summarise(published, wall_s, domain)
+
+    def check_alive(self) -> None:
+        for proc in self.processes:
+            code = proc.poll()
+            if code is not None:
+                raise OrchestrationError(
+                    f"node '{proc.name}' exited early with code {code}; its log "
+                    f"({proc.log_path}) ends:\n{proc.log_tail()}"
+                )
+
+    def wait_connected(self, orchestrator: _Orchestrator) -> None:
+        def connected() -> bool:
+            self.check_alive()
+            return orchestrator.graph_missing() == []
+
+        if not wait_until(connected, 60.0, 0.1):
+            raise OrchestrationError(
+                "the graph did not connect within 60 s; missing: "
+                + "; ".join(orchestrator.graph_missing())
+            )
+        self.say("[scenario] graph connected")
+
+    def recorded(self) -> dict[str, int]:
+        return dict(_read_json(self.dir / "stats" / "recorder.json").get("published", {}))
+
+    def wait_lockstep_done(self) -> None:
+        final = self.steps + 1  # /clock messages from t=0 to t=duration
+        next_report = 0.1
+        last_count, last_change = -1, time.monotonic()
+        while True:
+            self.check_alive()
+            count = self.recorded().get(graph.CLOCK.name, 0)
+            if count >= final:
+                return
+            now = time.monotonic()
+            if count != last_count:
+                last_count, last_change = count, now
+            elif now - last_change > 30.0:
+                raise OrchestrationError(
+                    f"lock-step stalled at step {count} of {final}: no progress for 30 s "
+                    f"(see {self.dir / 'logs'})"
+                )
+            if count / final >= next_report:
+                self.say(
+                    f"[scenario] t = {count / self.opts.rate_hz:6.2f} / "
+                    f"{self.duration_s:g} s ({100 * count / final:3.0f} %)"
+                )
+                next_report += 0.1
+            time.sleep(0.1)
+
+    def wait_realtime(self) -> None:
+        end = time.monotonic() + self.duration_s
+        while time.monotonic() < end:
+            self.check_alive()
+            time.sleep(min(0.1, max(0.0, end - time.monotonic())))
+
+    def stop_nodes(self) -> dict[str, int]:
+        """SIGINT the nodes (sources first), then the recorder once it has all they sent."""
+        nodes = [p for p in self.processes if p.name != "recorder"]
+        recorder = next(p for p in self.processes if p.name == "recorder")
+        failures = []
+        for proc in nodes:
+            proc.interrupt()
+        for proc in nodes:
+            code = proc.wait(10.0)
+            if code != 0:
+                failures.append(f"{proc.name} exited with {code}")
+        published: dict[str, int] = {}
+        for proc in nodes:
+            stats = _read_json(self.dir / "stats" / f"{proc.name}.json")
+            for topic, n in stats.get("published", {}).items():
+                published[topic] = published.get(topic, 0) + int(n)
+
+        def drained() -> bool:
+            got = self.recorded()
+            return all(got.get(t, 0) >= n for t, n in published.items())
+
+        wait_until(drained, 15.0, 0.05)
+        recorder.interrupt()
+        code = recorder.wait(15.0)
+        if code != 0:
+            failures.append(f"recorder exited with {code}")
+        if failures:
+            raise OrchestrationError(
+                "unclean stop: " + "; ".join(failures) + f" (logs in {self.dir / 'logs'})"
+            )
+        return published
+
+    def summarise(self, published: dict[str, int], wall_s: float, domain: int) -> dict[str, Any]:
+        recorded = self.recorded()
+        lost = lost_messages(published, recorded)
+        metrics = bag_metrics(self.dir / "bag")
+        summary = {
+            "scenario": self.scenario.name,
+            "controller": self.opts.controller,
+            "mode": self.opts.mode,
+            "seed": self.opts.seed,
+            "rate_hz": self.opts.rate_hz,
+            "duration_s": self.duration_s,
+            "steps": self.steps,
+            "wall_time_s": wall_s,
+            "ros_domain_id": domain,
+            **metrics,
+            "published": published,
+            "lost": int(sum(lost.values())),
+            "lost_per_topic": lost,
+            "bag": str(self.dir / "bag"),
+            "options": {
+                k: str(v) if isinstance(v, Path) else v for k, v in asdict(self.opts).items()
+            },
+        }
+        (self.dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+class _Orchestrator:
+    """The run's own rclpy node: reads the graph and calls the plant's start service."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        import os
+
+        os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+        import rclpy
+        from rclpy.context import Context
+
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("orchestrator", context=self.context)
+
+    def __enter__(self) -> _Orchestrator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+    def graph_missing(self) -> list[str]:
+        missing = []
+        for topic, (pubs, subs) in EXPECTED_GRAPH.items():
+            have_pubs = self.node.count_publishers(topic)
+            have_subs = self.node.count_subscribers(topic)
+            if have_pubs < pubs or have_subs < subs:
+                missing.append(
+                    f"{topic} has {have_pubs}/{pubs} publishers, {have_subs}/{subs} subscriptions"
+                )
+        return missing
+
+    def start_plant(self) -> None:
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, graph.PLANT_START_SERVICE)
+        if not client.wait_for_service(timeout_sec=30.0):
+            raise OrchestrationError(f"service {graph.PLANT_START_SERVICE} did not appear")
+        future = client.call_async(Trigger.Request())
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+        executor.spin_until_future_complete(future, timeout_sec=30.0)
+        executor.remove_node(self.node)
+        result = future.result()
+        if result is None or not result.success:
+            raise OrchestrationError(f"{graph.PLANT_START_SERVICE} failed: {result}")
+
+
+def parse_args(argv: list[str] | None) -> RunOptions:
+    parser = argparse.ArgumentParser(
+        prog="python -m sinus_bringup.scenario", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--scenario", required=True, help="catalogued name or a YAML path")
+    parser.add_argument("--controller", default="flc", choices=CONTROLLERS)
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="simulated seconds (default: the scenario's duration_s)",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="run directory to create")
+    parser.add_argument("--mode", default="lockstep", choices=MODES)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    a = parser.parse_args(argv)
+    if a.duration is not None and a.duration <= 0:
+        parser.error("--duration must be positive")
+    if not 10.0 <= a.rate <= 5000.0:
+        parser.error("--rate must be within 10..5000 Hz")
+    return RunOptions(
+        scenario=a.scenario,
+        controller=a.controller,
+        duration_s=a.duration,
+        out=a.out,
+        mode=a.mode,
+        seed=a.seed,
+        rate_hz=a.rate,
+        quiet=a.quiet,
+    )
+
+
+def run_scenario(opts: RunOptions) -> dict[str, Any]:
+    return Run(opts).execute()
+
+
+def main(argv: list[str] | None = None) -> int:
+    opts = parse_args(argv)
+    created = not opts.out.exists()
+    try:
+        summary = run_scenario(opts)
+    except scenario_files.ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        if created and opts.out.exists():
+            shutil.rmtree(opts.out)
+        return 2
+    except OrchestrationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted; the processes were stopped", file=sys.stderr)
+        return 130
+    tip = summary["tip_error_mm"]
+    print(
+        f"tip error [mm]: min {tip['min']:.3f}  mean {tip['mean']:.3f}  max {tip['max']:.3f}"
+        f"  rms {tip['rms']:.3f}; lost {summary['lost']}; bag {summary['bag']}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,91 @@
+"""Scenario files: which master trajectory and which faults a run uses.
+
+A scenario is a YAML file `config/scenarios/<name>.yaml` of sinus_bringup (or any path):
+`description` (text), `trajectory` (master_node trajectory name), `duration_s` (> 0) and
+`faults` (a list; injected by the bridge once fault injection exists).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+TRAJECTORIES = ("sinus_access", "multisine", "steps", "hold")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    path: Path
+    description: str
+    trajectory: str
+    duration_s: float
+    faults: tuple[dict[str, Any], ...]
+
+
+def scenario_dir() -> Path:
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("sinus_bringup")) / "config" / "scenarios"
+
+
+def available() -> list[str]:
+    return sorted(p.stem for p in scenario_dir().glob("*.yaml"))
+
+
+def find(name_or_path: str) -> Path:
+    """The file of a catalogued scenario name, or a path to a scenario file."""
+    candidate = Path(name_or_path)
+    if candidate.suffix in (".yaml", ".yml"):
+        if not candidate.is_file():
+            raise ScenarioError(f"{candidate}: no such scenario file")
+        return candidate
+    path = scenario_dir() / f"{name_or_path}.yaml"
+    if not path.is_file():
+        raise ScenarioError(
+            f"unknown scenario '{name_or_path}'; catalogued: {', '.join(available())}"
+        )
+    return path
+
+
+def load(name_or_path: str) -> Scenario:
+    path = find(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: expected a mapping of fields at the top level")
+    known = {"description", "trajectory", "duration_s", "faults"}
+    for key in data:
+        if key not in known:
+            raise ScenarioError(f"{path}: unknown field '{key}' (fields: {sorted(known)})")
+    for key in ("trajectory", "duration_s"):
+        if key not in data:
+            raise ScenarioError(f"{path}: missing field '{key}'")
+    trajectory = data["trajectory"]
+    if trajectory not in TRAJECTORIES:
+        raise ScenarioError(
+            f"{path}: field 'trajectory': '{trajectory}' is not one of {TRAJECTORIES}"
+        )
+    duration = data["duration_s"]
+    if isinstance(duration, bool) or not isinstance(duration, int | float) or duration <= 0:
+        raise ScenarioError(f"{path}: field 'duration_s': must be a positive number of seconds")
+    faults = data.get("faults") or []
+    if not isinstance(faults, list):
+        raise ScenarioError(f"{path}: field 'faults': must be a list")
+    return Scenario(
+        name=path.stem,
+        path=path,
+        description=str(data.get("description", "")),
+        trajectory=str(trajectory),
+        duration_s=float(duration),
+        faults=tuple(faults),
+    )

@@ -1,0 +1,1 @@
+"""Master console: scripted surgeon trajectories, joystick input and teleoperation processing."""

@@ -1,0 +1,161 @@
+"""The master console: the surgeon's motion, processed as a surgical console does it.
+
+Input is a scripted trajectory (`input: script`) or a joystick (`input: joy`, reading
+sensor_msgs/Joy on /joy). Each control tick (each /clock tick in lock-step, a wall timer
+in real time) it publishes /master/setpoint_js and the tip pose that setpoint asks for on
+/master/setpoint_cp; the console state (following, clutched, operator absent) goes to
+/diagnostics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, Joy
+from sinus_robot_sim.conversions import (
+    diagnostic_status,
+    joint_state,
+    pose_stamped,
+    stamp_ns,
+    time_msg,
+)
+from sinus_robot_sim.joints import JOINT_NAMES, JointLimits
+from sinus_robot_sim.kinematics import tip_pose
+from sinus_robot_sim.node_support import GraphNode, StartupError, run
+
+from sinus_master_input.joy_mapping import JoyIntegrator, JoyMapping
+from sinus_master_input.teleop import TeleopConfig, TeleopProcessor, TeleopState
+from sinus_master_input.trajectories import make_trajectory
+from sinus_robot_sim import graph
+
+INPUTS = ("script", "joy")
+
+
+class MasterNode(GraphNode):
+    def __init__(self) -> None:
+        super().__init__("master")
+        self.input = self.declare("input", "script", f"Master input: one of {INPUTS}.")
+        trajectory = self.declare(
+            "trajectory",
+            "sinus_access",
+            "Scripted trajectory: sinus_access, multisine, steps or hold.",
+        )
+        duration_scale = self.declare(
+            "duration_scale",
+            1.0,
+            "Time scale of the scripted trajectory (2: twice as slow).",
+            low=0.1,
+            high=100.0,
+        )
+        seed = self.declare("seed", 0, "Seed of the multisine phases.", low=0, high=2**31 - 1)
+        self.rate_hz = self.declare(
+            "rate_hz", 500.0, "Setpoint rate in real-time mode [Hz].", low=1.0, high=5000.0
+        )
+        scale = self.declare(
+            "motion_scale", [1.0, 1.0, 1.0, 1.0], "Slave increment per master increment, per joint."
+        )
+        vlimit = self.declare(
+            "velocity_limit",
+            [0.05, 4.0, 5.0, 3.0],
+            "Setpoint velocity limit per joint [m/s, rad/s, rad/s, rad/s].",
+        )
+        self.diagnostics_every = self.declare(
+            "diagnostics_every",
+            500,
+            "Publish /diagnostics every N ticks (and on change).",
+            low=1,
+            high=1000000,
+        )
+        if self.input not in INPUTS:
+            raise StartupError(f"parameter input: '{self.input}' is not one of {INPUTS}")
+        limits = JointLimits()
+        try:
+            options = {"seed": int(seed)} if trajectory == "multisine" else {}
+            if trajectory != "hold":
+                options["duration_scale"] = float(duration_scale)
+            self.trajectory = make_trajectory(trajectory, **options)
+            q0 = self.trajectory.sample(0.0)[0]
+            config = TeleopConfig(
+                rate_hz=float(self.rate_hz),
+                motion_scale=np.asarray(scale),
+                velocity_limit=np.asarray(vlimit),
+                lower=limits.lower,
+                upper=limits.upper,
+            )
+        except (ValueError, TypeError) as exc:
+            raise StartupError(str(exc)) from exc
+        self.teleop = TeleopProcessor(config, q0)
+        self.joy: JoyIntegrator | None = None
+        self.joy_input: tuple[list[float], list[int]] = ([], [])
+        if self.input == "joy":
+            self.joy = JoyIntegrator(JoyMapping(), q0)
+            self.create_subscription(Joy, "/joy", self.on_joy, 10)
+        self.ticks = 0
+        self.prev_t: int | None = None
+        self.last_state: TeleopState | None = None
+
+        self.pub_js = self.counted_publisher(graph.MASTER_SETPOINT_JS, JointState)
+        self.pub_cp = self.counted_publisher(graph.MASTER_SETPOINT_CP, PoseStamped)
+        self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
+        if self.lockstep():
+            self.create_subscription(Clock, graph.CLOCK.name, self.on_clock, graph.CLOCK.qos)
+        else:
+            self.t0_ns = self.get_clock().now().nanoseconds
+            self.create_timer(1.0 / float(self.rate_hz), self.on_timer)
+
+    def on_joy(self, msg: Joy) -> None:
+        self.joy_input = (list(msg.axes), list(msg.buttons))
+
+    def on_clock(self, msg: Clock) -> None:
+        self.tick(stamp_ns(msg.clock))
+
+    def on_timer(self) -> None:
+        self.tick(self.get_clock().now().nanoseconds)
+
+    def tick(self, t_ns: int) -> None:
+        if self.joy is not None:
+            dt = 0.0 if self.prev_t is None else (t_ns - self.prev_t) * 1e-9
+            axes, buttons = self.joy_input
+            try:
+                master_q, clutch, present = self.joy.step(axes, buttons, dt)
+            except ValueError as exc:
+                self.get_logger().warning(f"/joy: {exc}", throttle_duration_sec=1.0)
+                master_q, clutch, present = self.joy.step([], [], 0.0)
+        else:
+            t_traj = t_ns if self.lockstep() else t_ns - self.t0_ns
+            master_q = self.trajectory.sample(t_traj * 1e-9)[0]
+            clutch, present = False, True
+        self.prev_t = t_ns
+        out = self.teleop.step(master_q, clutch=clutch, operator_present=present)
+        self.pub_js(joint_state(t_ns, out.q, out.qd))
+        self.pub_cp(pose_stamped(t_ns, tip_pose(out.q), graph.BASE_FRAME))
+        self.ticks += 1
+        if out.state != self.last_state or self.ticks % self.diagnostics_every == 0:
+            self.last_state = out.state
+            self.publish_diagnostics(t_ns, out.state, out.message)
+
+    def publish_diagnostics(self, t_ns: int, state: TeleopState, message: str) -> None:
+        level = DiagnosticStatus.OK if state == TeleopState.FOLLOWING else DiagnosticStatus.WARN
+        array = DiagnosticArray()
+        array.header.stamp = time_msg(t_ns)
+        for name in JOINT_NAMES:
+            array.status.append(
+                diagnostic_status(
+                    f"master: {name}",
+                    name,
+                    int(level[0]),
+                    message,
+                    {"state": state.name.lower(), "input": self.input},
+                )
+            )
+        self.pub_diag(array)
+
+
+def main(args: list[str] | None = None) -> None:
+    raise SystemExit(run(MasterNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,4 @@
+"""Simulated slave plant of the continuum sinus robot.
+
+Dynamics, kinematics, the plant and bridge nodes, and the graph's shared contract.
+"""

@@ -1,0 +1,83 @@
+"""The node graph's shared contract: topic names, QoS and the lock-step conventions.
+
+Every node of the workspace takes its topic names and QoS from here, so the recorder, the
+player and the tests agree with the nodes by construction (DESIGN.md section 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+# Streams of the control loop. Reliable, so lock-step never loses a step; transient-local
+# with a deep history, so a subscriber that matches a moment after the first sample (DDS
+# discovery is not symmetric in time) still receives it: start-up cannot drop step 0.
+STREAM_DEPTH = 1000
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=STREAM_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+# /clock: what rclpy's time source subscribes with is volatile, reliable is compatible.
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=STREAM_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+# /diagnostics: reliable like diagnostic_updater's, but transient-local with a short
+# history so the recorder, matching a moment late, still gets the first statuses.
+# Volatile subscribers (rqt_robot_monitor, aggregators) are compatible.
+DIAGNOSTICS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=20,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the graph: its name, message type (ros2 "pkg/msg/Type") and QoS."""
+
+    name: str
+    msgtype: str
+    qos: QoSProfile
+
+
+MASTER_SETPOINT_JS = Topic("/master/setpoint_js", "sensor_msgs/msg/JointState", STREAM_QOS)
+MASTER_SETPOINT_CP = Topic("/master/setpoint_cp", "geometry_msgs/msg/PoseStamped", STREAM_QOS)
+PLANT_MEASURED_JS = Topic("/slave/plant/measured_js", "sensor_msgs/msg/JointState", STREAM_QOS)
+MEASURED_JS = Topic("/slave/measured_js", "sensor_msgs/msg/JointState", STREAM_QOS)
+SERVO_JF = Topic("/slave/servo_jf", "sensor_msgs/msg/JointState", STREAM_QOS)
+PLANT_SERVO_JF = Topic("/slave/plant/servo_jf", "sensor_msgs/msg/JointState", STREAM_QOS)
+PLANT_MEASURED_CP = Topic("/slave/plant/measured_cp", "geometry_msgs/msg/PoseStamped", STREAM_QOS)
+PLANT_BACKBONE = Topic("/slave/plant/backbone", "visualization_msgs/msg/MarkerArray", STREAM_QOS)
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS)
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", CLOCK_QOS)
+
+ALL_TOPICS: tuple[Topic, ...] = (
+    CLOCK,
+    MASTER_SETPOINT_JS,
+    MASTER_SETPOINT_CP,
+    PLANT_MEASURED_JS,
+    MEASURED_JS,
+    SERVO_JF,
+    PLANT_SERVO_JF,
+    PLANT_MEASURED_CP,
+    PLANT_BACKBONE,
+    DIAGNOSTICS,
+)
+
+# The service the orchestration calls once the whole graph is connected; the plant
+# publishes step 0 only then, so every subscriber (the recorder included) sees it.
+PLANT_START_SERVICE = "/slave/plant/start"
+
+BASE_FRAME = "slave_base"

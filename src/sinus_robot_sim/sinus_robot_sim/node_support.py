@@ -1,0 +1,129 @@
+"""What every node of the workspace shares: counted publishers, run statistics, main().
+
+The orchestration compares what each node says it published with what the recorder
+recorded; nodes write those counts to `<stats_dir>/<node>.json` when they stop.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from sinus_robot_sim.graph import Topic
+
+
+class GraphNode(Node):
+    """A Node that counts what it publishes and writes the counts when it stops."""
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.published: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
+        self.declare_parameter(
+            "stats_dir",
+            "",
+            ParameterDescriptor(
+                description="Directory for <node>.json with the published message counts "
+                "(empty: none written). Set by the orchestration."
+            ),
+        )
+
+    def declare(
+        self,
+        name: str,
+        default: Any,
+        description: str,
+        *,
+        low: float | None = None,
+        high: float | None = None,
+        read_only: bool = True,
+    ) -> Any:
+        """Declare a parameter with a descriptor (and range) and return its value."""
+        descriptor = ParameterDescriptor(description=description, read_only=read_only)
+        if low is not None and high is not None:
+            if isinstance(default, bool) or not isinstance(default, int | float):
+                raise TypeError(f"parameter {name}: a range needs a number")
+            if isinstance(default, int):
+                descriptor.integer_range = [
+                    IntegerRange(from_value=int(low), to_value=int(high), step=0)
+                ]
+            else:
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
+                ]
+        return self.declare_parameter(name, default, descriptor).value
+
+    def counted_publisher(self, topic: Topic, msg_cls: type) -> Callable[[Any], None]:
+        """A publish function for `topic` that counts each message sent."""
+        publisher = self.create_publisher(msg_cls, topic.name, topic.qos)
+        name = topic.name
+        counts = self.published
+
+        def publish(msg: Any) -> None:
+            publisher.publish(msg)
+            counts[name] += 1
+
+        publish.publisher = publisher  # type: ignore[attr-defined]
+        return publish
+
+    def lockstep(self) -> bool:
+        """True when the graph runs on the plant's /clock (use_sim_time)."""
+        return bool(self.get_parameter("use_sim_time").value)
+
+    def write_stats(self) -> None:
+        directory = str(self.get_parameter("stats_dir").value)
+        if not directory:
+            return
+        path = Path(directory) / f"{self.get_name()}.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(
+            json.dumps(
+                {
+                    "node": self.get_name(),
+                    "published": dict(self.published),
+                    "dropped": dict(self.dropped),
+                },
+                indent=2,
+                sort_keys=True,
+            )
+        )
+        os.replace(tmp, path)
+
+
+def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
+    """The Jazzy main(): spin until SIGINT/SIGTERM, then write stats and shut down cleanly."""
+    rclpy.init(args=args)
+    node: GraphNode | None = None
+    code = 0
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as exc:
+        print(f"error: {exc}", flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.write_stats()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (bad parameter or configuration file); the text says why."""
+
+
+def use_sim_time_override() -> list[Parameter]:
+    return [Parameter("use_sim_time", Parameter.Type.BOOL, True)]

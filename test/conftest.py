@@ -1,0 +1,71 @@
+"""Launch-free integration tests: run the real executables, judge from the bag.
+
+Each run takes its own ROS_DOMAIN_ID with localhost-only discovery (the orchestration
+does it) and the orchestration stops every process it started.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+LOCKSTEP_SECONDS = 4.0
+SEED = 7
+
+
+def run_scenario(
+    out: Path, *args: str, timeout_s: float = 600.0
+) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "-m", "sinus_bringup.scenario", "--out", str(out), "--quiet", *args]
+    return subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        env=dict(os.environ),
+        check=False,
+    )
+
+
+def finished_run(out: Path, *args: str) -> dict[str, Any]:
+    result = run_scenario(out, *args)
+    assert result.returncode == 0, f"scenario failed:\n{result.stdout}\n{result.stderr}"
+    return json.loads((out / "summary.json").read_text())  # type: ignore[no-any-return]
+
+
+@pytest.fixture(scope="session")
+def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("runs") / "normal_a"
+    return finished_run(
+        out,
+        "--scenario",
+        "normal",
+        "--controller",
+        "flc",
+        "--duration",
+        str(LOCKSTEP_SECONDS),
+        "--seed",
+        str(SEED),
+    )
+
+
+@pytest.fixture(scope="session")
+def lockstep_rerun(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("runs") / "normal_b"
+    return finished_run(
+        out,
+        "--scenario",
+        "normal",
+        "--controller",
+        "flc",
+        "--duration",
+        str(LOCKSTEP_SECONDS),
+        "--seed",
+        str(SEED),
+    )
