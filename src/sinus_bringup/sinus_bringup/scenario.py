@@ -160,12 +160,14 @@ class Run:
                     proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", env)
                     proc.start()
                     self.processes.append(proc)
-                with _Orchestrator(env) as orchestrator:
+                with _Orchestrator(env, lockstep=opts.mode == "lockstep") as orchestrator:
                     self.wait_connected(orchestrator)
                     if opts.mode == "lockstep":
-                        orchestrator.start_plant()
+                        orchestrator.call_start(graph.PLANT_START_SERVICE)
                         self.wait_lockstep_done()
                     else:
+                        orchestrator.call_start(graph.MASTER_START_SERVICE)
+                        orchestrator.call_start(graph.PLANT_START_SERVICE)
                         self.wait_realtime()
                 published = self.stop_nodes()
             finally:
@@ -291,9 +293,12 @@ class Run:
 class _Orchestrator:
     """The run's own rclpy node: reads the graph and calls the plant's start service."""
 
-    def __init__(self, env: dict[str, str]) -> None:
+    def __init__(self, env: dict[str, str], *, lockstep: bool) -> None:
         import os
 
+        self.expected = dict(EXPECTED_GRAPH)
+        if not lockstep:
+            del self.expected[graph.CLOCK.name]  # real time runs on the system clock
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
         import rclpy
         from rclpy.context import Context
@@ -312,7 +317,7 @@ class _Orchestrator:
 
     def graph_missing(self) -> list[str]:
         missing = []
-        for topic, (pubs, subs) in EXPECTED_GRAPH.items():
+        for topic, (pubs, subs) in self.expected.items():
             have_pubs = self.node.count_publishers(topic)
             have_subs = self.node.count_subscribers(topic)
             if have_pubs < pubs or have_subs < subs:
@@ -321,12 +326,12 @@ class _Orchestrator:
                 )
         return missing
 
-    def start_plant(self) -> None:
+    def call_start(self, service: str) -> None:
         from std_srvs.srv import Trigger
 
-        client = self.node.create_client(Trigger, graph.PLANT_START_SERVICE)
+        client = self.node.create_client(Trigger, service)
         if not client.wait_for_service(timeout_sec=30.0):
-            raise OrchestrationError(f"service {graph.PLANT_START_SERVICE} did not appear")
+            raise OrchestrationError(f"service {service} did not appear")
         future = client.call_async(Trigger.Request())
         from rclpy.executors import SingleThreadedExecutor
 
@@ -336,7 +341,7 @@ class _Orchestrator:
         executor.remove_node(self.node)
         result = future.result()
         if result is None or not result.success:
-            raise OrchestrationError(f"{graph.PLANT_START_SERVICE} failed: {result}")
+            raise OrchestrationError(f"{service} failed: {result}")
 
 
 def parse_args(argv: list[str] | None) -> RunOptions:

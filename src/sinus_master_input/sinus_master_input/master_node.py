@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Joy
+from std_srvs.srv import Trigger
 from sinus_robot_sim.conversions import (
     diagnostic_status,
     joint_state,
@@ -102,8 +103,19 @@ class MasterNode(GraphNode):
         if self.lockstep():
             self.create_subscription(Clock, graph.CLOCK.name, self.on_clock, graph.CLOCK.qos)
         else:
+            # Real time: the console starts when the orchestration says the graph is up.
+            self.t0_ns = 0
+            self.timer = self.create_timer(
+                1.0 / float(self.rate_hz), self.on_timer, autostart=False
+            )
+            self.create_service(Trigger, graph.MASTER_START_SERVICE, self.on_start)
+
+    def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.t0_ns == 0:
             self.t0_ns = self.get_clock().now().nanoseconds
-            self.create_timer(1.0 / float(self.rate_hz), self.on_timer)
+            self.timer.reset()
+        response.success = True
+        return response
 
     def on_joy(self, msg: Joy) -> None:
         self.joy_input = (list(msg.axes), list(msg.buttons))

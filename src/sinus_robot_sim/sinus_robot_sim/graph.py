@@ -79,5 +79,7 @@ ALL_TOPICS: tuple[Topic, ...] = (
 # The service the orchestration calls once the whole graph is connected; the plant
 # publishes step 0 only then, so every subscriber (the recorder included) sees it.
 PLANT_START_SERVICE = "/slave/plant/start"
+# Real time: the master console's clock of the scripted motion starts when this is called.
+MASTER_START_SERVICE = "/master/start"
 
 BASE_FRAME = "slave_base"

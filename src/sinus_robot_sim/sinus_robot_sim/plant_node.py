@@ -133,12 +133,12 @@ class PlantNode(GraphNode):
         self.create_subscription(
             JointState, graph.PLANT_SERVO_JF.name, self.on_command, graph.PLANT_SERVO_JF.qos
         )
+        self.create_service(Trigger, graph.PLANT_START_SERVICE, self.on_start)
         if self.lockstep():
             self.pub_clock = self.counted_publisher(graph.CLOCK, Clock)
-            self.create_service(Trigger, graph.PLANT_START_SERVICE, self.on_start)
         else:
             self.last_command_ns = 0
-            self.create_timer(self.dt_ns * 1e-9, self.on_timer)
+            self.timer = self.create_timer(self.dt_ns * 1e-9, self.on_timer, autostart=False)
         self.get_logger().info(
             f"plant ready: {'lock-step' if self.lockstep() else 'real-time'} at "
             f"{rate_hz:g} Hz, seed {seed}, parameters {path}"
@@ -151,7 +151,10 @@ class PlantNode(GraphNode):
     def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.started:
             self.started = True
-            self.publish_state()
+            if self.lockstep():
+                self.publish_state()
+            else:
+                self.timer.reset()
         response.success = True
         response.message = f"stepping from t={self.t_ns * 1e-9:.3f} s"
         return response
