@@ -14,7 +14,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Joy
-from std_srvs.srv import Trigger
 from sinus_robot_sim.conversions import (
     diagnostic_status,
     joint_state,
@@ -25,6 +24,7 @@ from sinus_robot_sim.conversions import (
 from sinus_robot_sim.joints import JOINT_NAMES, JointLimits
 from sinus_robot_sim.kinematics import tip_pose
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
+from std_srvs.srv import Trigger
 
 from sinus_master_input.joy_mapping import JoyIntegrator, JoyMapping
 from sinus_master_input.teleop import TeleopConfig, TeleopProcessor, TeleopState
