@@ -14,6 +14,9 @@ all: build
 # system ROS 2 Jazzy exists, whose packages the venv then sees).
 $(STAMPS)/venv: requirements.txt requirements-ros.txt constraints.txt
 	@mkdir -p $(STAMPS)
+	@$(PY) -c 'import ensurepip' 2>/dev/null || { command -v apt-get >/dev/null && \
+	  echo "installing python3-venv (Debian)" && apt-get update -qq && \
+	  apt-get install -y -qq python3-venv >/dev/null; }
 ifeq ($(ROS_SYSTEM),)
 	$(PY) -m venv $(VENV)
 	$(VENV)/bin/pip install --disable-pip-version-check -q -c constraints.txt -r requirements.txt -r requirements-ros.txt
