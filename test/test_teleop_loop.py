@@ -80,7 +80,12 @@ def test_same_seed_gives_byte_identical_payloads(
     second = read_raw(Path(lockstep_rerun["bag"]))
     assert first.keys() == second.keys()
     for topic in first:
-        assert first[topic] == second[topic], topic
+        if topic == graph.DIAGNOSTICS.name:
+            # two publishers (master, controller): each one's messages are identical, but
+            # how the two streams interleave on arrival is not a property of the run
+            assert sorted(first[topic]) == sorted(second[topic]), topic
+        else:
+            assert first[topic] == second[topic], topic
 
 
 def test_bag_opens_with_mcap_ros2_support(lockstep_run: dict[str, Any]) -> None:
