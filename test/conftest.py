@@ -39,33 +39,20 @@ def finished_run(out: Path, *args: str) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())  # type: ignore[no-any-return]
 
 
-@pytest.fixture(scope="session")
-def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    out = tmp_path_factory.mktemp("runs") / "normal_a"
+def normal_lockstep_run(out: Path) -> dict[str, Any]:
+    """The normal scenario under FLC in lock-step, LOCKSTEP_SECONDS long, seed SEED."""
     return finished_run(
         out,
-        "--scenario",
-        "normal",
-        "--controller",
-        "flc",
-        "--duration",
-        str(LOCKSTEP_SECONDS),
-        "--seed",
-        str(SEED),
+        *("--scenario", "normal", "--controller", "flc"),
+        *("--duration", str(LOCKSTEP_SECONDS), "--seed", str(SEED)),
     )
+
+
+@pytest.fixture(scope="session")
+def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return normal_lockstep_run(tmp_path_factory.mktemp("runs") / "normal_a")
 
 
 @pytest.fixture(scope="session")
 def lockstep_rerun(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    out = tmp_path_factory.mktemp("runs") / "normal_b"
-    return finished_run(
-        out,
-        "--scenario",
-        "normal",
-        "--controller",
-        "flc",
-        "--duration",
-        str(LOCKSTEP_SECONDS),
-        "--seed",
-        str(SEED),
-    )
+    return normal_lockstep_run(tmp_path_factory.mktemp("runs") / "normal_b")

@@ -89,16 +89,22 @@ class ControllerNode(GraphNode):
             graph.MASTER_SETPOINT_JS.qos,
         )
 
-    def on_state(self, msg: JointState) -> None:
-        topic = graph.MEASURED_JS.name
+    def read(self, msg: JointState, topic: str) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """(stamp, position, velocity) of a message, or None (dropped, counted) if unusable."""
         try:
             q = joint_vector(msg, "position", topic)
             qd = joint_vector(msg, "velocity", topic)
         except MessageError as exc:
             self.dropped[topic] += 1
             self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            return None
+        return stamp_ns(msg.header.stamp), q, qd
+
+    def on_state(self, msg: JointState) -> None:
+        state = self.read(msg, graph.MEASURED_JS.name)
+        if state is None:
             return
-        t = stamp_ns(msg.header.stamp)
+        t, q, qd = state
         if self.lockstep():
             self.states[t] = (q, qd)
             self.try_answer(t)
@@ -107,15 +113,10 @@ class ControllerNode(GraphNode):
             self.answer(t, q, qd, q_d, qd_d)
 
     def on_setpoint(self, msg: JointState) -> None:
-        topic = graph.MASTER_SETPOINT_JS.name
-        try:
-            q_d = joint_vector(msg, "position", topic)
-            qd_d = joint_vector(msg, "velocity", topic)
-        except MessageError as exc:
-            self.dropped[topic] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+        setpoint = self.read(msg, graph.MASTER_SETPOINT_JS.name)
+        if setpoint is None:
             return
-        t = stamp_ns(msg.header.stamp)
+        t, q_d, qd_d = setpoint
         self.latest_setpoint = (t, q_d, qd_d)
         if self.lockstep():
             self.setpoints[t] = (q_d, qd_d)

@@ -17,7 +17,6 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from sinus_robot_sim.graph import Topic
 
@@ -123,7 +122,3 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
 
 class StartupError(RuntimeError):
     """A node cannot start (bad parameter or configuration file); the text says why."""
-
-
-def use_sim_time_override() -> list[Parameter]:
-    return [Parameter("use_sim_time", Parameter.Type.BOOL, True)]
