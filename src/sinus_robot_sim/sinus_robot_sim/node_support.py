@@ -6,8 +6,10 @@ recorded; nodes write those counts to `<stats_dir>/<node>.json` when they stop.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -15,8 +17,10 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from sinus_robot_sim.graph import Topic
 
@@ -28,6 +32,7 @@ class GraphNode(Node):
         super().__init__(name, **kwargs)
         self.published: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
+        self._publishers_to_flush: list[Any] = []
         self.declare_parameter(
             "stats_dir",
             "",
@@ -72,8 +77,14 @@ class GraphNode(Node):
             publisher.publish(msg)
             counts[name] += 1
 
-        publish.publisher = publisher  # type: ignore[attr-defined]
+        self._publishers_to_flush.append(publisher)
         return publish
+
+    def flush(self, timeout_s: float = 1.0) -> None:
+        """Wait until every reliable subscriber acknowledged what this node published."""
+        for publisher in self._publishers_to_flush:
+            with contextlib.suppress(Exception):
+                publisher.wait_for_all_acked(Duration(seconds=timeout_s))
 
     def lockstep(self) -> bool:
         """True when the graph runs on the plant's /clock (use_sim_time)."""
@@ -99,21 +110,37 @@ class GraphNode(Node):
         os.replace(tmp, path)
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
-    """The Jazzy main(): spin until SIGINT/SIGTERM, then write stats and shut down cleanly."""
-    rclpy.init(args=args)
+    """The Jazzy main(): spin until SIGINT/SIGTERM, then flush, write stats and shut down.
+
+    rclpy's own signal handler would shut the context down at once, and a publisher of a
+    shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM stop
+    the spin with KeyboardInterrupt instead, and every publisher first waits (up to 1 s)
+    until its reliable subscribers (the recorder among them) acknowledged what it sent.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     node: GraphNode | None = None
     code = 0
     try:
         node = node_factory()
-        rclpy.spin(node)
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
         print(f"error: {exc}", flush=True)
         code = 2
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
+            node.flush()
             node.write_stats()
             node.destroy_node()
         rclpy.try_shutdown()
