@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
-from sinus_master_input.trajectories import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER, N_JOINTS
+from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
 FloatArray = npt.NDArray[np.float64]
 

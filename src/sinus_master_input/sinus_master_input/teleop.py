@@ -30,8 +30,9 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
+from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
-from sinus_master_input.trajectories import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER, N_JOINTS
+from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
 FloatArray = npt.NDArray[np.float64]
 #: A per-joint vector as accepted from callers (stored in the config as a tuple).

@@ -21,16 +21,15 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+from sinus_robot_sim.joints import DEFAULT_LOWER, DEFAULT_UPPER, JOINT_NAMES, N_JOINTS
 
 FloatArray = npt.NDArray[np.float64]
 Sample = tuple[FloatArray, FloatArray, FloatArray]
 
-JOINT_NAMES: tuple[str, str, str, str] = ("translation", "rotation", "deflection", "gripper")
-N_JOINTS = len(JOINT_NAMES)
-
-#: Slave joint limits: translation [m], rotation, deflection, gripper [rad].
-JOINT_LOWER: tuple[float, float, float, float] = (0.0, -math.pi, 0.0, 0.0)
-JOINT_UPPER: tuple[float, float, float, float] = (0.040, math.pi, 1.5 * math.pi, math.pi / 3.0)
+#: Slave joint limits: translation [m], rotation, deflection, gripper [rad], as the plant
+#: defines them (one definition for the whole workspace).
+JOINT_LOWER = DEFAULT_LOWER
+JOINT_UPPER = DEFAULT_UPPER
 
 #: Distance every scripted pose keeps from the joint limits (same units as the joints).
 #: Absolute rather than a fraction of the range, because the home pose sits close to the

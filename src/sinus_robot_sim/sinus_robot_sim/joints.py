@@ -25,8 +25,8 @@ N_JOINTS = 4
 
 # Table 1 gives the 270 deg maximum bending of the module; the paper gives neither the
 # insertion stroke nor the jaw opening, so those two ranges are assumptions.
-_DEFAULT_LOWER = (0.0, -math.pi, 0.0, 0.0)
-_DEFAULT_UPPER = (0.040, math.pi, 1.5 * math.pi, math.pi / 3.0)
+DEFAULT_LOWER: tuple[float, float, float, float] = (0.0, -math.pi, 0.0, 0.0)
+DEFAULT_UPPER: tuple[float, float, float, float] = (0.040, math.pi, 1.5 * math.pi, math.pi / 3.0)
 
 
 class ConfigError(ValueError):
@@ -61,8 +61,8 @@ class JointLimits:
     [0, pi/3] rad (jaw opening, assumption). The arrays are read-only.
     """
 
-    lower: FloatArray = field(default_factory=lambda: np.array(_DEFAULT_LOWER))
-    upper: FloatArray = field(default_factory=lambda: np.array(_DEFAULT_UPPER))
+    lower: FloatArray = field(default_factory=lambda: np.array(DEFAULT_LOWER))
+    upper: FloatArray = field(default_factory=lambda: np.array(DEFAULT_UPPER))
 
     def __post_init__(self) -> None:
         lower = _frozen_vector(self.lower, "lower")
