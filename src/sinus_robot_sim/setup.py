@@ -12,12 +12,13 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/scenarios", glob("config/scenarios/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="Sinus teleoperation maintainers",
     maintainer_email="maintainers@sinus-teleop.org",
-    description="Simulated slave plant of the continuum sinus robot: dynamics (eq. 3), D-H kinematics (Table 2), the plant node and the sensor bridge.",
+    description="Simulated slave plant of the continuum sinus robot: dynamics (eq. 3), D-H kinematics (Table 2), the plant node, the fault-injecting sensor bridge and the fault scenario catalogue.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,17 +1,18 @@
 """Scenario files: which master trajectory and which faults a run uses.
 
-A scenario is a YAML file `config/scenarios/<name>.yaml` of sinus_bringup (or any path):
-`description` (text), `trajectory` (master_node trajectory name), `duration_s` (> 0) and
-`faults` (a list; injected by the bridge once fault injection exists).
+A scenario is a YAML file `config/scenarios/<name>.yaml` of sinus_robot_sim (the bridge
+that injects the faults owns the catalogue), or any path: `description` (text),
+`trajectory` (master_node trajectory name), `duration_s` (> 0) and `faults` (a list,
+validated by `sinus_robot_sim.faults.parse_faults`; the bridge reads the same file).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import yaml
+from sinus_robot_sim.faults import FaultScenarioError, FaultSpec, parse_faults
 
 TRAJECTORIES = ("sinus_access", "multisine", "steps", "hold")
 
@@ -27,13 +28,13 @@ class Scenario:
     description: str
     trajectory: str
     duration_s: float
-    faults: tuple[dict[str, Any], ...]
+    faults: tuple[FaultSpec, ...]
 
 
 def scenario_dir() -> Path:
     from ament_index_python.packages import get_package_share_directory
 
-    return Path(get_package_share_directory("sinus_bringup")) / "config" / "scenarios"
+    return Path(get_package_share_directory("sinus_robot_sim")) / "config" / "scenarios"
 
 
 def available() -> list[str]:
@@ -46,7 +47,8 @@ def find(name_or_path: str) -> Path:
     if candidate.suffix in (".yaml", ".yml"):
         if not candidate.is_file():
             raise ScenarioError(f"{candidate}: no such scenario file")
-        return candidate
+        # Absolute: the bridge reads the same file, from a process with its own cwd.
+        return candidate.resolve()
     path = scenario_dir() / f"{name_or_path}.yaml"
     if not path.is_file():
         raise ScenarioError(
@@ -78,14 +80,15 @@ def load(name_or_path: str) -> Scenario:
     duration = data["duration_s"]
     if isinstance(duration, bool) or not isinstance(duration, int | float) or duration <= 0:
         raise ScenarioError(f"{path}: field 'duration_s': must be a positive number of seconds")
-    faults = data.get("faults") or []
-    if not isinstance(faults, list):
-        raise ScenarioError(f"{path}: field 'faults': must be a list")
+    try:
+        faults = parse_faults(data.get("faults"), path)
+    except FaultScenarioError as exc:
+        raise ScenarioError(str(exc)) from exc
     return Scenario(
         name=path.stem,
         path=path,
         description=str(data.get("description", "")),
         trajectory=str(trajectory),
         duration_s=float(duration),
-        faults=tuple(faults),
+        faults=faults,
     )

@@ -32,6 +32,14 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# /fault/truth: the injected faults (ground truth for scoring). Published on changes and at
+# a slow steady rate; transient-local and deep, so a late subscriber still gets all of it.
+FAULT_TRUTH_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=STREAM_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 # /diagnostics: reliable like diagnostic_updater's, but transient-local with a short
 # history so the recorder, matching a moment late, still gets the first statuses.
 # Volatile subscribers (rqt_robot_monitor, aggregators) are compatible.
@@ -62,6 +70,14 @@ PLANT_MEASURED_CP = Topic("/slave/plant/measured_cp", "geometry_msgs/msg/PoseSta
 PLANT_BACKBONE = Topic("/slave/plant/backbone", "visualization_msgs/msg/MarkerArray", STREAM_QOS)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS)
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", CLOCK_QOS)
+FAULT_TRUTH = Topic("/fault/truth", "diagnostic_msgs/msg/DiagnosticArray", FAULT_TRUTH_QOS)
+# The diagnosis node's streams, one message per step (sinus_fdi_observer.diagnosis_node).
+FDI_STATE_ESTIMATE = Topic("/fdi/state_estimate", "sensor_msgs/msg/JointState", STREAM_QOS)
+FDI_SENSOR_FAULT_ESTIMATE = Topic(
+    "/fdi/sensor_fault_estimate", "sensor_msgs/msg/JointState", STREAM_QOS
+)
+FDI_RESIDUALS = Topic("/fdi/residuals", "sensor_msgs/msg/JointState", STREAM_QOS)
+FDI_THRESHOLDS = Topic("/fdi/thresholds", "sensor_msgs/msg/JointState", STREAM_QOS)
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK,
@@ -74,6 +90,11 @@ ALL_TOPICS: tuple[Topic, ...] = (
     PLANT_MEASURED_CP,
     PLANT_BACKBONE,
     DIAGNOSTICS,
+    FAULT_TRUTH,
+    FDI_STATE_ESTIMATE,
+    FDI_SENSOR_FAULT_ESTIMATE,
+    FDI_RESIDUALS,
+    FDI_THRESHOLDS,
 )
 
 # The service the orchestration calls once the whole graph is connected; the plant
