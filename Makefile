@@ -6,7 +6,7 @@ STAMPS := .stamps
 ROS_SYSTEM := $(wildcard /opt/ros/jazzy/setup.bash)
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: all venv build demo test lint typecheck unit integration clean distclean
+.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate
 
 all: build
 
@@ -41,6 +41,29 @@ log:
 
 demo: build
 	./env.sh python -m sinus_bringup.demo
+
+# The shipped identified model (sinus_fdi_observer/config/model.yaml): healthy runs with
+# a torque dither (the multi-sine and the sinus-access manoeuvre, seed 0, train and
+# validate; the multi-sine on seed 1, a plant with other perturbed parameters, is scored
+# only), then the identification. The runs use the momentum observer, which needs no
+# identified model, so this works without one. About 6 minutes.
+MODEL_RUNS := bags/model
+MODEL_FILE := src/sinus_fdi_observer/config/model.yaml
+model: build
+	rm -rf $(MODEL_RUNS)/multisine_seed0 $(MODEL_RUNS)/multisine_seed1 $(MODEL_RUNS)/access_seed0
+	./env.sh python -m sinus_bringup.scenario --scenario multisine --controller flc \
+	  --observer gmo --seed 0 --out $(MODEL_RUNS)/multisine_seed0 --quiet
+	./env.sh python -m sinus_bringup.scenario --scenario identification_access --controller flc \
+	  --observer gmo --seed 0 --out $(MODEL_RUNS)/access_seed0 --quiet
+	./env.sh python -m sinus_bringup.scenario --scenario multisine --controller flc \
+	  --observer gmo --seed 1 --out $(MODEL_RUNS)/multisine_seed1 --quiet
+	./env.sh python -m sinus_fdi_observer.identify $(MODEL_RUNS)/multisine_seed0/bag \
+	  $(MODEL_RUNS)/access_seed0/bag --evaluate $(MODEL_RUNS)/multisine_seed1/bag --out $(MODEL_FILE)
+
+# The diagnosis thresholds (sinus_fdi_observer/config/diagnosis.yaml) from healthy runs on
+# seeds 100-104, never the benchmark's. Run after `make model`. About 6 minutes.
+calibrate: build
+	./env.sh python -m sinus_bringup.calibrate_fdi --work bags/calibration --margin 2.0
 
 lint: venv
 	$(VENV)/bin/ruff check src test

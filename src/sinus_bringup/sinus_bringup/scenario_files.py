@@ -29,6 +29,8 @@ class Scenario:
     trajectory: str
     duration_s: float
     faults: tuple[FaultSpec, ...]
+    # Torque dither the controller adds (identification runs): PRBS amplitude per joint.
+    dither_nm: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
 
 
 def scenario_dir() -> Path:
@@ -65,7 +67,7 @@ def load(name_or_path: str) -> Scenario:
         raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: expected a mapping of fields at the top level")
-    known = {"description", "trajectory", "duration_s", "faults"}
+    known = {"description", "trajectory", "duration_s", "faults", "dither_nm"}
     for key in data:
         if key not in known:
             raise ScenarioError(f"{path}: unknown field '{key}' (fields: {sorted(known)})")
@@ -80,6 +82,17 @@ def load(name_or_path: str) -> Scenario:
     duration = data["duration_s"]
     if isinstance(duration, bool) or not isinstance(duration, int | float) or duration <= 0:
         raise ScenarioError(f"{path}: field 'duration_s': must be a positive number of seconds")
+    dither = data.get("dither_nm", [0.0] * 4)
+    if (
+        not isinstance(dither, list)
+        or len(dither) != 4
+        or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and v >= 0 for v in dither
+        )
+    ):
+        raise ScenarioError(
+            f"{path}: field 'dither_nm': expected four non-negative torques [N*m], got {dither!r}"
+        )
     try:
         faults = parse_faults(data.get("faults"), path)
     except FaultScenarioError as exc:
@@ -91,4 +104,5 @@ def load(name_or_path: str) -> Scenario:
         trajectory=str(trajectory),
         duration_s=float(duration),
         faults=faults,
+        dither_nm=tuple(float(v) for v in dither),
     )

@@ -69,6 +69,28 @@ class ControllerNode(GraphNode):
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
         self.law = FeedbackLinearizationController(config, nominal)
+        # Identification runs: a pseudo-random binary torque dither, independent of the
+        # feedback, so the recorded torques excite the plant's fast (inertial) dynamics.
+        dither = self.declare(
+            "dither_nm",
+            [0.0] * N_JOINTS,
+            "PRBS torque dither amplitude per joint added to the command [N*m] (0: none).",
+        )
+        seed = self.declare("seed", 0, "Seed of the dither sequence.", low=0, high=2**31 - 1)
+        self.dither_hold = self.declare(
+            "dither_hold_steps",
+            5,
+            "Commands each dither level is held for (longer holds move the joint further "
+            "than the encoder noise within the controller's bandwidth).",
+            low=1,
+            high=1000,
+        )
+        self.dither_signs = np.ones(N_JOINTS)
+        if len(dither) != N_JOINTS or any(float(d) < 0.0 for d in dither):
+            raise StartupError("parameter dither_nm: expected four non-negative torques")
+        self.dither = np.asarray(dither, dtype=float)
+        self.dither_rng = np.random.default_rng([seed, 0xD17])
+        self.torque_limit = np.asarray(nominal.max_torque, dtype=float)
         self.states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.setpoints: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.prev_setpoint: tuple[int, np.ndarray] | None = None
@@ -143,6 +165,12 @@ class ControllerNode(GraphNode):
         dt = 0.0 if self.prev_state_ns is None else (t - self.prev_state_ns) * 1e-9
         self.prev_state_ns = t
         tau = self.law.step(q, qd, q_d, qd_d, qdd_d, dt)
+        if np.any(self.dither > 0.0):
+            if self.commands % self.dither_hold == 0:
+                self.dither_signs = np.where(self.dither_rng.random(N_JOINTS) < 0.5, -1.0, 1.0)
+            tau = np.clip(
+                tau + self.dither_signs * self.dither, -self.torque_limit, self.torque_limit
+            )
         self.pub_command(joint_state(t, effort=tau))
         self.commands += 1
         self.publish_diagnostics(t)
