@@ -1,0 +1,453 @@
+"""Residuals, sliding-mode adaptive thresholds, detection and identification (eqs. 29-32).
+
+One `DiagnosisCore.step` per measurement. The residual bank (the paper's block (h)) holds
+two observers of the chosen kind and one consistency check, per joint:
+
+- ``O_u``, driven by the torque *command* u and corrected by the encoder. Its output error
+  (eq. 29) is the **position channel** and its fault estimate the actuator-fault estimate.
+  It disagrees with the measurements when the actuator or the encoder is faulty.
+- ``O_tau``, the same observer driven by the **joint torque sensor** reading instead of the
+  command. It disagrees when the torque sensor or the encoder is faulty, never for an
+  actuator fault (the torque sensor sees what the actuator really delivers).
+- the **torque channel** ``r_tau = tau_sensor - u``: the torque sensor against the command.
+  Non-zero for actuator and torque-sensor faults, blind to encoder faults.
+
+Each of the three is compared with its own adaptive threshold (eq. 30), which gives three
+flags per joint; a fault is *detected* (eq. 31) when any flag rises and *identified*
+(eq. 32) when the flags seen since detection form one of the patterns
+
+    torque + O_u          -> actuator
+    O_u + O_tau           -> sensor (position encoder)
+    torque + O_tau        -> sensor (joint torque sensor)
+    torque + O_u + O_tau  -> actuator and sensor
+
+This is the paper's "actuator: r_a >= TH_a and r_s < TH_s / sensor: ... / both" with the
+two paper residuals realised as physically separable channels (docs/architecture.md).
+An identified fault stays latched (ERROR) for the rest of the run: the slave must not
+resume trusting a part that failed once. A detection whose flags never form a pattern and
+clear for ``release_s`` returns to OK.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+from sinus_robot_sim.dynamics import PlantParams
+from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
+
+from sinus_fdi_observer.observers import (
+    OBSERVERS,
+    ModelObserver,
+    MomentumObserver,
+    ObserverGains,
+    ObserverOutput,
+    OutputCorrector,
+    StateSpaceModel,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+FLAG_TORQUE, FLAG_COMMAND, FLAG_SENSOR = 1, 2, 4
+PATTERNS = {
+    FLAG_TORQUE | FLAG_COMMAND: ("actuator", ""),
+    FLAG_COMMAND | FLAG_SENSOR: ("sensor", "encoder"),
+    FLAG_TORQUE | FLAG_SENSOR: ("sensor", "torque_sensor"),
+    FLAG_TORQUE | FLAG_COMMAND | FLAG_SENSOR: ("actuator_sensor", "encoder"),
+}
+
+
+@dataclass(frozen=True)
+class ThresholdShape:
+    """Eq. 30's sliding-mode adaptation, shared by every channel.
+
+    The threshold is ``TH = minimum * (1 + gain * env)``: ``env`` (dimensionless, in
+    multiples of the minimum) follows the channel's magnitude through the sliding surface
+    ``s = lam e + (lam/2)^2 sum(e) dt + de/dt`` (e = |r|/minimum - env) at the bounded rate
+    ``slew`` per second, ``env`` in [0, cap]. Model error that grows with fast motion raises
+    the threshold slowly; a fault outruns it. Adaptation stops on a joint once detected.
+    """
+
+    slew: float = 2.0
+    lam: float = 20.0
+    gain: float = 0.5
+    cap: float = 1.0
+
+
+class SlidingThreshold:
+    def __init__(self, minimum: FloatArray, dt: float, shape: ThresholdShape) -> None:
+        self.minimum = np.asarray(minimum, dtype=float)
+        self.dt = dt
+        self.shape = shape
+        self.env = np.zeros(N_JOINTS)
+        self.integral = np.zeros(N_JOINTS)
+        self.err_prev = np.zeros(N_JOINTS)
+
+    @property
+    def value(self) -> FloatArray:
+        result: FloatArray = self.minimum * (1.0 + self.shape.gain * self.env)
+        return result
+
+    def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
+        sh = self.shape
+        err = magnitude / self.minimum - self.env
+        self.integral = np.where(frozen, self.integral, self.integral + err * self.dt)
+        s = sh.lam * err + (sh.lam / 2.0) ** 2 * self.integral + (err - self.err_prev) / self.dt
+        self.err_prev = err
+        env = self.env + self.dt * sh.slew * np.sign(s)
+        self.env = np.where(frozen, self.env, np.clip(env, 0.0, sh.cap))
+
+
+@dataclass(frozen=True)
+class DiagnosisConfig:
+    observer: str
+    dt: float
+    torque_threshold: FloatArray  # minimum of the torque channel [N*m]
+    position_threshold: FloatArray  # minimum of O_u's output error [m, rad]
+    sensor_threshold: FloatArray  # minimum of O_tau's output error [m, rad]
+    fault_threshold: FloatArray  # minimum of |fault estimate| of O_u and O_tau [N*m]
+    gains: ObserverGains
+    shape: ThresholdShape = field(default_factory=ThresholdShape)
+    settle_s: float = 0.010  # wait this long after detection for more flags
+    release_s: float = 0.200  # unidentified detections clear after this long quiet
+    torque_filter_steps: int = 3  # moving average of the torque channel
+    rewind_steps: int = 100  # history kept to restart O_tau from before a detection
+    baseline_s: float = 1.0  # time constant of the healthy fault-estimate baseline
+    coupling_s: float = 0.3  # observer-only flags this soon after a torque-side event elsewhere
+    # O_tau's thresholds widen with recent jumps of the torque it is driven by, by this many
+    # times the model's own response to them (input_gain): the identified model's torque
+    # sensitivity is uncertain, and a torque step must not read as a sensor fault.
+    input_uncertainty: float = 3.0
+    input_memory_s: float = 0.02  # how long a torque jump keeps O_tau's thresholds wide
+
+
+@dataclass
+class JointVerdict:
+    level: int = OK
+    seen: int = 0
+    detected_ns: int | None = None
+    identified_ns: int | None = None
+    identified_as: str = ""
+    sensor_channel: str = ""
+    quiet_since_ns: int | None = None
+
+    @property
+    def message(self) -> str:
+        if self.level == ERROR:
+            what = self.identified_as.replace("_", " and ")
+            where = f" ({self.sensor_channel.replace('_', ' ')})" if self.sensor_channel else ""
+            return f"{what} fault{where} identified"
+        if self.level == WARN:
+            return "fault detected, not yet identified"
+        return "no fault"
+
+
+@dataclass
+class DiagnosisStep:
+    """Everything the node publishes for one stamp; arrays (4,)."""
+
+    t_ns: int
+    residual_position: FloatArray
+    residual_sensor: FloatArray
+    residual_torque: FloatArray
+    threshold_position: FloatArray
+    threshold_sensor: FloatArray
+    threshold_torque: FloatArray
+    threshold_fault: FloatArray
+    position: FloatArray
+    velocity: FloatArray
+    actuator_fault: FloatArray
+    sensor_fault_estimate: FloatArray  # O_tau's fault estimate (torque-sensor-driven)
+    encoder_fault: FloatArray
+    torque_sensor_fault: FloatArray
+    flags: npt.NDArray[np.int64]
+    verdicts: list[JointVerdict]
+    changed: bool
+
+
+def make_observer(
+    kind: str,
+    model: StateSpaceModel | None,
+    gains: ObserverGains,
+    dt: float,
+    nominal: PlantParams | None,
+    corrector: OutputCorrector | None,
+    residual_scale: FloatArray,
+) -> ModelObserver | MomentumObserver:
+    if kind not in OBSERVERS:
+        raise ValueError(f"observer '{kind}' is not one of {', '.join(OBSERVERS)}")
+    if kind == "gmo":
+        if nominal is None:
+            raise ValueError("the momentum observer needs the nominal plant parameters")
+        return MomentumObserver(nominal, dt)
+    if model is None:
+        raise ValueError(f"observer '{kind}' needs an identified model")
+    return ModelObserver(kind, model, gains, dt, corrector=corrector, residual_scale=residual_scale)
+
+
+class DiagnosisCore:
+    """The residual bank, thresholds and decision logic; see the module docstring."""
+
+    def __init__(
+        self,
+        config: DiagnosisConfig,
+        model: StateSpaceModel | None,
+        *,
+        nominal: PlantParams | None = None,
+        corrector: OutputCorrector | None = None,
+    ) -> None:
+        self.config = config
+        scale = np.asarray(config.position_threshold, float)
+        self.obs_u = make_observer(
+            config.observer, model, config.gains, config.dt, nominal, corrector, scale
+        )
+        self.obs_tau = make_observer(
+            config.observer,
+            model,
+            config.gains,
+            config.dt,
+            nominal,
+            corrector,
+            np.asarray(config.sensor_threshold, float),
+        )
+        self.th_torque = SlidingThreshold(config.torque_threshold, config.dt, config.shape)
+        self.th_position = SlidingThreshold(config.position_threshold, config.dt, config.shape)
+        self.th_sensor = SlidingThreshold(config.sensor_threshold, config.dt, config.shape)
+        self.th_fault = SlidingThreshold(config.fault_threshold, config.dt, config.shape)
+        self.verdicts = [JointVerdict() for _ in JOINT_NAMES]
+        self.torque_window: deque[FloatArray] = deque(maxlen=max(1, config.torque_filter_steps))
+        self.history: deque[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray]] = deque(
+            maxlen=config.rewind_steps
+        )
+        self.started = False
+        self.encoder_offset = np.zeros(N_JOINTS)
+        self.torque_sensor_fault = np.zeros(N_JOINTS)
+        # What the fault estimates read while healthy: the identified model's error at the
+        # current operating point (a linear model of a nonlinear plant), followed slowly
+        # and frozen on a joint from its detection on. Faults are judged as the change
+        # from it, so a model offset is neither an alarm nor part of the estimate.
+        self.baseline_u = np.zeros(N_JOINTS)
+        self.baseline_tau = np.zeros(N_JOINTS)
+        self.baseline_steps = 0
+        gain = getattr(model, "input_gain", None)
+        self.input_gain = np.abs(gain()) if callable(gain) else np.zeros(N_JOINTS)
+        self.torque_jump = np.zeros(N_JOINTS)
+        self.tau_prev: FloatArray | None = None
+        self.torque_event_ns = np.full(N_JOINTS, -(2**62), dtype=np.int64)
+        self.torque_flag_prev = np.zeros(N_JOINTS, dtype=bool)
+
+    def start(self, y: FloatArray, v: FloatArray, u: FloatArray) -> None:
+        if isinstance(self.obs_u, MomentumObserver):
+            self.obs_u.reset(y, v)
+        else:
+            self.obs_u.reset(y, u)
+        if isinstance(self.obs_tau, MomentumObserver):
+            self.obs_tau.reset(y, v)
+        else:
+            self.obs_tau.reset(y, u)
+        self.started = True
+
+    def step(
+        self, t_ns: int, y: FloatArray, v: FloatArray, tau_sensor: FloatArray, u_prev: FloatArray
+    ) -> DiagnosisStep:
+        """Measurement (y, v, tau_sensor) stamped t_ns; u_prev: the command that led to it."""
+        cfg = self.config
+        y = np.asarray(y, float)
+        v = np.asarray(v, float)
+        tau_sensor = np.asarray(tau_sensor, float)
+        u_prev = np.asarray(u_prev, float)
+        if not self.started:
+            self.start(y, v, u_prev)
+        self.torque_window.append(tau_sensor - u_prev)
+        r_torque = np.mean(np.stack(list(self.torque_window)), axis=0)
+        th_torque = self.th_torque.value
+        # The T-S rules' torque input: the part of the torque channel that the fault
+        # estimates do not explain yet (r_tau = actuator fault + torque-sensor error;
+        # O_u estimates the first, O_tau minus the second).
+        unexplained = (
+            r_torque
+            - (self.obs_u.fault - self.baseline_u)
+            + (self.obs_tau.fault - self.baseline_tau)
+        )
+        torque_z = np.abs(unexplained) / th_torque
+        torque_raw_z = np.abs(r_torque) / th_torque
+
+        if isinstance(self.obs_tau, ModelObserver):
+            self.history.append(
+                (t_ns, self.obs_tau.x.copy(), self.obs_tau.fault.copy(), tau_sensor.copy(), y)
+            )
+        out_u = self.obs_u.step(y, v, u_prev, torque_z, torque_raw_z)
+        out_tau = self.obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
+
+        fault_u = out_u.fault - self.baseline_u
+        fault_tau = out_tau.fault - self.baseline_tau
+        if self.tau_prev is not None:
+            decay = np.exp(-cfg.dt / cfg.input_memory_s)
+            self.torque_jump = np.maximum(
+                self.torque_jump * decay, np.abs(tau_sensor - self.tau_prev)
+            )
+        self.tau_prev = tau_sensor
+        th_position = self.th_position.value
+        th_sensor = (
+            self.th_sensor.value + cfg.input_uncertainty * self.input_gain * self.torque_jump
+        )
+        th_fault = self.th_fault.value
+        th_fault_tau = th_fault + cfg.input_uncertainty * self.torque_jump
+        flags = np.zeros(N_JOINTS, dtype=np.int64)
+        flags |= np.where(np.abs(r_torque) >= th_torque, FLAG_TORQUE, 0)
+        flags |= np.where(
+            (np.abs(out_u.residual) >= th_position) | (np.abs(fault_u) >= th_fault),
+            FLAG_COMMAND,
+            0,
+        )
+        flags |= np.where(
+            (np.abs(out_tau.residual) >= th_sensor) | (np.abs(fault_tau) >= th_fault_tau),
+            FLAG_SENSOR,
+            0,
+        )
+        torque_flag = (flags & FLAG_TORQUE) != 0
+        self.torque_event_ns = np.where(
+            torque_flag != self.torque_flag_prev, t_ns, self.torque_event_ns
+        )
+        self.torque_flag_prev = torque_flag
+        changed = self._decide(t_ns, flags)
+
+        frozen = np.array([vd.level != OK for vd in self.verdicts])
+        self.th_torque.adapt(np.abs(r_torque), frozen)
+        self.th_position.adapt(np.abs(out_u.residual), frozen)
+        self.th_sensor.adapt(np.abs(out_tau.residual), frozen)
+        self.th_fault.adapt(np.maximum(np.abs(fault_u), np.abs(fault_tau)), frozen)
+        # Baseline: a first-order filter (time constant baseline_s), an average while the
+        # run is younger than that, frozen on detected joints.
+        self.baseline_steps += 1
+        a = 1.0 / min(self.baseline_steps, max(1.0, self.config.baseline_s / self.config.dt))
+        self.baseline_u = np.where(frozen, self.baseline_u, self.baseline_u + a * fault_u)
+        self.baseline_tau = np.where(frozen, self.baseline_tau, self.baseline_tau + a * fault_tau)
+
+        encoder_fault, position = self._sensor_estimates(y, out_u, fault_u, r_torque)
+        return DiagnosisStep(
+            t_ns=t_ns,
+            residual_position=out_u.residual,
+            residual_sensor=out_tau.residual,
+            residual_torque=r_torque,
+            threshold_position=th_position,
+            threshold_sensor=th_sensor,
+            threshold_torque=th_torque,
+            threshold_fault=th_fault,
+            position=position,
+            velocity=out_u.velocity,
+            actuator_fault=fault_u,
+            sensor_fault_estimate=fault_tau,
+            encoder_fault=encoder_fault,
+            torque_sensor_fault=self.torque_sensor_fault.copy(),
+            flags=flags,
+            verdicts=[replace(vd) for vd in self.verdicts],
+            changed=changed,
+        )
+
+    def _decide(self, t_ns: int, flags: npt.NDArray[np.int64]) -> bool:
+        cfg = self.config
+        changed = False
+        # Joints with a torque-side flag first, so that their coupling into the others is
+        # known when those are judged in the same step.
+        order = sorted(range(N_JOINTS), key=lambda i: not int(flags[i]) & FLAG_TORQUE)
+        for j in order:
+            vd = self.verdicts[j]
+            f = int(flags[j])
+            before = (vd.level, vd.identified_as)
+            if vd.level == OK and f and not self._coupled(j, f, t_ns):
+                vd.level, vd.seen, vd.detected_ns = WARN, f, t_ns
+                vd.quiet_since_ns = None
+            elif vd.level != OK:
+                vd.seen |= f
+            if vd.level == WARN:
+                pattern = PATTERNS.get(vd.seen)
+                assert vd.detected_ns is not None
+                settled = (t_ns - vd.detected_ns) >= cfg.settle_s * 1e9 - 1
+                if pattern is not None and (settled or vd.seen == 7):
+                    vd.level, vd.identified_ns = ERROR, t_ns
+                    vd.identified_as, vd.sensor_channel = pattern
+                    self._on_identified(j, vd)
+                elif f == 0:
+                    if vd.quiet_since_ns is None:
+                        vd.quiet_since_ns = t_ns
+                    elif t_ns - vd.quiet_since_ns >= cfg.release_s * 1e9:
+                        self.verdicts[j] = vd = JointVerdict()
+                else:
+                    vd.quiet_since_ns = None
+            elif vd.level == ERROR:
+                pattern = PATTERNS.get(vd.seen)
+                if pattern is not None and pattern[0] != vd.identified_as:
+                    upgraded = vd.identified_as != "actuator_sensor"
+                    if upgraded:
+                        vd.identified_as, vd.sensor_channel = pattern
+                        self._on_identified(j, vd)
+            changed |= before != (vd.level, vd.identified_as)
+        return changed
+
+    def _coupled(self, j: int, flags: int, t_ns: int) -> bool:
+        """Observer-only flags on joint j shortly after a torque-side event on another joint
+        (its torque channel rose or fell: a fault appearing or going) are that event's
+        dynamic coupling (inertia, cables), not a fault of joint j: the torque channel is
+        per motor and has no coupling, so a torque-side fault of j itself would raise it."""
+        if flags & FLAG_TORQUE:
+            return False
+        window = self.config.coupling_s * 1e9
+        others = [i for i in range(N_JOINTS) if i != j]
+        return any(0 <= t_ns - int(self.torque_event_ns[i]) <= window for i in others)
+
+    def _on_identified(self, j: int, vd: JointVerdict) -> None:
+        """An encoder fault: restart O_tau on that joint from before the detection and run
+        it on the model alone, so the encoder's error shows as y - yhat."""
+        if vd.sensor_channel != "encoder" or not isinstance(self.obs_tau, ModelObserver):
+            return
+        obs = self.obs_tau
+        history = list(self.history)
+        start = max(
+            (
+                i
+                for i, h in enumerate(history)
+                if vd.detected_ns is not None and h[0] <= vd.detected_ns
+            ),
+            default=None,
+        )
+        if start is None:
+            return
+        # Back to the state and fault estimate from before the encoder went wrong, forward
+        # on the model alone (driven by the torque sensor) to now; the reading's mean
+        # offset from that prediction is the encoder fault, removed from then on.
+        x_j = history[start][1][j].copy()
+        fault = obs.fault.copy()
+        fault[j] = history[start][2][j]
+        offsets = []
+        for _t, _x, _f, tau, y in history[start:]:
+            x_all = obs.x.copy()
+            x_all[j] = x_j
+            x_j = obs._propagate(x_all, tau, fault)[j]
+            offsets.append(y[j] - (obs.model.C[j] @ x_j + obs.model.c0[j]))
+        obs.x[j] = x_j
+        obs.fault[j] = fault[j]
+        obs.sensor_offset[j] = float(np.mean(offsets))
+        obs.sensor_hold[j] = True
+
+    def _sensor_estimates(
+        self,
+        y: FloatArray,
+        out_u: ObserverOutput,
+        fault_u: FloatArray,
+        r_torque: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        encoder_fault = np.zeros(N_JOINTS)
+        position = out_u.position.copy()
+        for j, vd in enumerate(self.verdicts):
+            if vd.level != ERROR:
+                continue
+            if vd.sensor_channel == "encoder" and isinstance(self.obs_tau, ModelObserver):
+                encoder_fault[j] = self.obs_tau.sensor_offset[j]
+                position[j] = y[j] - encoder_fault[j]
+            elif vd.sensor_channel == "torque_sensor":
+                self.torque_sensor_fault[j] = r_torque[j] - fault_u[j]
+        return encoder_fault, position
