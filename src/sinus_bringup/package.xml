@@ -13,6 +13,7 @@
   <exec_depend>sinus_robot_sim</exec_depend>
   <exec_depend>sinus_master_input</exec_depend>
   <exec_depend>sinus_ftc_controller</exec_depend>
+  <exec_depend>sinus_fdi_observer</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

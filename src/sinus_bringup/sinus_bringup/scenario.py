@@ -20,8 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from sinus_fdi_observer.observers import OBSERVERS
+from sinus_robot_sim.joints import JOINT_NAMES
 
 from sinus_bringup import scenario_files
+from sinus_bringup.fdi_score import JointEvents, load_recording, score
 from sinus_bringup.processes import (
     NodeProcess,
     OrchestrationError,
@@ -42,6 +45,7 @@ NODES = (
     ("recorder", "sinus_bringup", "recorder"),
     ("plant", "sinus_robot_sim", "plant_node"),
     ("bridge", "sinus_robot_sim", "bridge_node"),
+    ("diagnosis", "sinus_fdi_observer", "diagnosis_node"),
     ("controller", "sinus_ftc_controller", "controller_node"),
     ("master", "sinus_master_input", "master_node"),
 )
@@ -52,12 +56,17 @@ EXPECTED_GRAPH = {
     graph.MASTER_SETPOINT_JS.name: (1, 2),
     graph.MASTER_SETPOINT_CP.name: (1, 1),
     graph.PLANT_MEASURED_JS.name: (1, 2),
-    graph.MEASURED_JS.name: (1, 2),
-    graph.SERVO_JF.name: (1, 2),
+    graph.MEASURED_JS.name: (1, 3),
+    graph.SERVO_JF.name: (1, 3),
     graph.PLANT_SERVO_JF.name: (1, 2),
     graph.PLANT_MEASURED_CP.name: (1, 1),
     graph.PLANT_BACKBONE.name: (1, 1),
-    graph.DIAGNOSTICS.name: (2, 1),
+    graph.DIAGNOSTICS.name: (3, 1),
+    graph.FAULT_TRUTH.name: (1, 1),
+    graph.FDI_STATE_ESTIMATE.name: (1, 1),
+    graph.FDI_SENSOR_FAULT_ESTIMATE.name: (1, 1),
+    graph.FDI_RESIDUALS.name: (1, 1),
+    graph.FDI_THRESHOLDS.name: (1, 1),
 }
 
 
@@ -68,6 +77,7 @@ class RunOptions:
     duration_s: float | None
     out: Path
     mode: str = "lockstep"
+    observer: str = "ts_rflo"
     seed: int = 0
     rate_hz: float = 500.0
     quiet: bool = False
@@ -87,8 +97,14 @@ def node_parameters(
             "seed": opts.seed,
             "duration_s": duration_s if lockstep else 0.0,
         },
-        "bridge": dict(common),
-        "controller": {**common, "controller": opts.controller},
+        "bridge": {**common, "scenario_file": str(scenario.path), "seed": opts.seed},
+        "diagnosis": {**common, "observer": opts.observer},
+        "controller": {
+            **common,
+            "controller": opts.controller,
+            "dither_nm": list(scenario.dither_nm),
+            "seed": opts.seed,
+        },
         "master": {
             **common,
             "trajectory": scenario.trajectory,
@@ -114,6 +130,7 @@ class Run:
         self.duration_s = opts.duration_s or self.scenario.duration_s
         self.dir = opts.out
         self.processes: list[NodeProcess] = []
+        self.graph_snapshot: dict[str, dict[str, list[str]]] = {}
         self.steps = round(self.duration_s * opts.rate_hz)
 
     def say(self, text: str) -> None:
@@ -162,6 +179,7 @@ class Run:
                     self.processes.append(proc)
                 with _Orchestrator(env, lockstep=opts.mode == "lockstep") as orchestrator:
                     self.wait_connected(orchestrator)
+                    self.graph_snapshot = orchestrator.snapshot()
                     if opts.mode == "lockstep":
                         orchestrator.call_start(graph.PLANT_START_SERVICE)
                         self.wait_lockstep_done()
@@ -267,9 +285,16 @@ class Run:
         recorded = self.recorded()
         lost = lost_messages(published, recorded)
         metrics = bag_metrics(self.dir / "bag")
+        recording = load_recording(self.dir / "bag")
+        fdi = score(
+            recording,
+            recording.diagnostics or [JointEvents() for _ in JOINT_NAMES],
+            recording.estimates,
+        )
         summary = {
             "scenario": self.scenario.name,
             "controller": self.opts.controller,
+            "observer": self.opts.observer,
             "mode": self.opts.mode,
             "seed": self.opts.seed,
             "rate_hz": self.opts.rate_hz,
@@ -278,6 +303,8 @@ class Run:
             "wall_time_s": wall_s,
             "ros_domain_id": domain,
             **metrics,
+            **fdi,
+            "graph": self.graph_snapshot,
             "published": published,
             "lost": int(sum(lost.values())),
             "lost_per_topic": lost,
@@ -315,6 +342,34 @@ class _Orchestrator:
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
 
+    def snapshot(self) -> dict[str, dict[str, list[str]]]:
+        """Who publishes and who subscribes to every topic of the graph, by node name
+        (polled until discovery has told every endpoint's node, up to 10 s)."""
+        result: dict[str, dict[str, list[str]]] = {}
+
+        def named() -> bool:
+            nonlocal result
+            result = self._snapshot_once()
+            return not any(
+                "_NODE_NAME_UNKNOWN_" in names
+                for ends in result.values()
+                for names in ends.values()
+            )
+
+        wait_until(named, 10.0, 0.05)
+        return result
+
+    def _snapshot_once(self) -> dict[str, dict[str, list[str]]]:
+        out = {}
+        for topic in graph.ALL_TOPICS:
+            pubs = self.node.get_publishers_info_by_topic(topic.name)
+            subs = self.node.get_subscriptions_info_by_topic(topic.name)
+            out[topic.name] = {
+                "publishers": sorted(p.node_name for p in pubs),
+                "subscribers": sorted(s.node_name for s in subs),
+            }
+        return out
+
     def graph_missing(self) -> list[str]:
         missing = []
         for topic, (pubs, subs) in self.expected.items():
@@ -351,6 +406,9 @@ def parse_args(argv: list[str] | None) -> RunOptions:
     parser.add_argument("--scenario", required=True, help="catalogued name or a YAML path")
     parser.add_argument("--controller", default="flc", choices=CONTROLLERS)
     parser.add_argument(
+        "--observer", default="ts_rflo", choices=OBSERVERS, help="the diagnosis node's observer"
+    )
+    parser.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -369,6 +427,7 @@ def parse_args(argv: list[str] | None) -> RunOptions:
     return RunOptions(
         scenario=a.scenario,
         controller=a.controller,
+        observer=a.observer,
         duration_s=a.duration,
         out=a.out,
         mode=a.mode,
@@ -403,6 +462,15 @@ def main(argv: list[str] | None = None) -> int:
         f"tip error [mm]: min {tip['min']:.3f}  mean {tip['mean']:.3f}  max {tip['max']:.3f}"
         f"  rms {tip['rms']:.3f}; lost {summary['lost']}; bag {summary['bag']}"
     )
+    for fault in summary["faults"]:
+        delay = fault["detection_delay_ms"]
+        print(
+            f"fault {fault['kind']} on {fault['joint']} at {fault['onset_s']:.3f} s: "
+            + ("not detected" if delay is None else f"detected after {delay:.0f} ms")
+            + f", identified as {fault['identified_as']} on {fault['identified_joint']}"
+            + (" (correct)" if fault["identified_correctly"] else " (wrong)")
+        )
+    print(f"false alarms: {summary['false_alarms']}")
     return 0
 
 

@@ -23,9 +23,11 @@ flags per joint; a fault is *detected* (eq. 31) when any flag rises and *identif
 
 This is the paper's "actuator: r_a >= TH_a and r_s < TH_s / sensor: ... / both" with the
 two paper residuals realised as physically separable channels (docs/architecture.md).
-An identified fault stays latched (ERROR) for the rest of the run: the slave must not
-resume trusting a part that failed once. A detection whose flags never form a pattern and
-clear for ``release_s`` returns to OK.
+An identified fault stays latched (ERROR) for the rest of the run, with the class it was
+given within ``settle_s`` of its detection: the slave must not resume trusting a part that
+failed once, and flags that rise later on that joint are the fault's own aftermath (a
+joint driven into its stop, the observers' transients), not a new verdict. A detection
+whose flags never form a pattern and clear for ``release_s`` returns to OK.
 """
 
 from __future__ import annotations
@@ -111,7 +113,7 @@ class DiagnosisConfig:
     fault_threshold: FloatArray  # minimum of |fault estimate| of O_u and O_tau [N*m]
     gains: ObserverGains
     shape: ThresholdShape = field(default_factory=ThresholdShape)
-    settle_s: float = 0.010  # wait this long after detection for more flags
+    settle_s: float = 0.006  # wait this long after detection for more flags
     release_s: float = 0.200  # unidentified detections clear after this long quiet
     torque_filter_steps: int = 3  # moving average of the torque channel
     rewind_steps: int = 100  # history kept to restart O_tau from before a detection
@@ -120,8 +122,8 @@ class DiagnosisConfig:
     # O_tau's thresholds widen with recent jumps of the torque it is driven by, by this many
     # times the model's own response to them (input_gain): the identified model's torque
     # sensitivity is uncertain, and a torque step must not read as a sensor fault.
-    input_uncertainty: float = 3.0
-    input_memory_s: float = 0.02  # how long a torque jump keeps O_tau's thresholds wide
+    input_uncertainty: float = 5.0
+    input_memory_s: float = 0.15  # how long a torque jump keeps O_tau's thresholds wide
 
 
 @dataclass
@@ -232,12 +234,15 @@ class DiagnosisCore:
         self.baseline_u = np.zeros(N_JOINTS)
         self.baseline_tau = np.zeros(N_JOINTS)
         self.baseline_steps = 0
+        # The momentum observer's residual is already a torque: its threshold widens by
+        # the torque jump itself.
         gain = getattr(model, "input_gain", None)
-        self.input_gain = np.abs(gain()) if callable(gain) else np.zeros(N_JOINTS)
+        self.input_gain = np.abs(gain()) if callable(gain) else np.ones(N_JOINTS)
         self.torque_jump = np.zeros(N_JOINTS)
         self.tau_prev: FloatArray | None = None
         self.torque_event_ns = np.full(N_JOINTS, -(2**62), dtype=np.int64)
         self.torque_flag_prev = np.zeros(N_JOINTS, dtype=bool)
+        self.raw_torque_prev: FloatArray | None = None
 
     def start(self, y: FloatArray, v: FloatArray, u: FloatArray) -> None:
         if isinstance(self.obs_u, MomentumObserver):
@@ -308,9 +313,18 @@ class DiagnosisCore:
             FLAG_SENSOR,
             0,
         )
+        # A torque-side event: the torque channel's flag rises or falls, or the raw channel
+        # jumps by more than its threshold in one step (a fault appearing or going).
         torque_flag = (flags & FLAG_TORQUE) != 0
+        raw = tau_sensor - u_prev
+        jump = (
+            np.abs(raw - self.raw_torque_prev) >= th_torque
+            if self.raw_torque_prev is not None
+            else np.zeros(N_JOINTS, dtype=bool)
+        )
+        self.raw_torque_prev = raw
         self.torque_event_ns = np.where(
-            torque_flag != self.torque_flag_prev, t_ns, self.torque_event_ns
+            (torque_flag != self.torque_flag_prev) | jump, t_ns, self.torque_event_ns
         )
         self.torque_flag_prev = torque_flag
         changed = self._decide(t_ns, flags)
@@ -327,6 +341,11 @@ class DiagnosisCore:
         self.baseline_u = np.where(frozen, self.baseline_u, self.baseline_u + a * fault_u)
         self.baseline_tau = np.where(frozen, self.baseline_tau, self.baseline_tau + a * fault_tau)
 
+        actuator_fault = fault_u
+        if cfg.observer == "ts_rflo":
+            actuator_fault = self._ts_fault_estimate(
+                fault_u, fault_tau, out_tau.residual, r_torque, th_sensor, th_fault_tau
+            )
         encoder_fault, position = self._sensor_estimates(y, out_u, fault_u, r_torque)
         return DiagnosisStep(
             t_ns=t_ns,
@@ -339,7 +358,7 @@ class DiagnosisCore:
             threshold_fault=th_fault,
             position=position,
             velocity=out_u.velocity,
-            actuator_fault=fault_u,
+            actuator_fault=actuator_fault,
             sensor_fault_estimate=fault_tau,
             encoder_fault=encoder_fault,
             torque_sensor_fault=self.torque_sensor_fault.copy(),
@@ -378,13 +397,6 @@ class DiagnosisCore:
                         self.verdicts[j] = vd = JointVerdict()
                 else:
                     vd.quiet_since_ns = None
-            elif vd.level == ERROR:
-                pattern = PATTERNS.get(vd.seen)
-                if pattern is not None and pattern[0] != vd.identified_as:
-                    upgraded = vd.identified_as != "actuator_sensor"
-                    if upgraded:
-                        vd.identified_as, vd.sensor_channel = pattern
-                        self._on_identified(j, vd)
             changed |= before != (vd.level, vd.identified_as)
         return changed
 
@@ -432,6 +444,28 @@ class DiagnosisCore:
         obs.fault[j] = fault[j]
         obs.sensor_offset[j] = float(np.mean(offsets))
         obs.sensor_hold[j] = True
+
+    def _ts_fault_estimate(
+        self,
+        fault_u: FloatArray,
+        fault_tau: FloatArray,
+        residual_tau: FloatArray,
+        r_torque: FloatArray,
+        th_sensor: FloatArray,
+        th_fault_tau: FloatArray,
+    ) -> FloatArray:
+        """The T-S fuzzy RFLO's fault estimate (eq. 27: the robust estimate plus the fuzzy
+        term): one rule says "the torque sensor agrees with the encoder" (the torque-driven
+        observer O_tau is consistent: its residual and fault estimate are near zero), and
+        then the torque channel, a direct measurement of applied minus commanded torque,
+        is the fault; otherwise the position-based estimate of O_u stands. Detection and
+        identification use O_u's own estimate, so the bank's evidence stays independent."""
+        s = self.config.gains.ts_sharpness
+        consistent_r = 1.0 / (1.0 + np.exp(s * (np.abs(residual_tau) / th_sensor - 1.0)))
+        consistent_f = 1.0 / (1.0 + np.exp(s * (np.abs(fault_tau) / th_fault_tau - 1.0)))
+        trust = consistent_r * consistent_f
+        result: FloatArray = fault_u + trust * (r_torque - fault_u)
+        return result
 
     def _sensor_estimates(
         self,
