@@ -106,8 +106,13 @@ def test_summary_holds_the_fields_a_researcher_needs(lockstep_run: dict[str, Any
         "joint_rms_error",
         "messages",
         "lost",
+        "observer",
+        "faults",
+        "false_alarms",
     ):
         assert key in lockstep_run, key
+    assert lockstep_run["faults"] == []  # the normal scenario injects none
+    assert lockstep_run["false_alarms"] == 0
     assert (lockstep_run["scenario"], lockstep_run["controller"], lockstep_run["mode"]) == (
         "normal",
         "flc",

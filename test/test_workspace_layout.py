@@ -9,10 +9,17 @@ from pathlib import Path
 import pytest
 
 WORKSPACE = Path(__file__).resolve().parents[1]
-PACKAGES = ("sinus_robot_sim", "sinus_master_input", "sinus_ftc_controller", "sinus_bringup")
+PACKAGES = (
+    "sinus_robot_sim",
+    "sinus_master_input",
+    "sinus_fdi_observer",
+    "sinus_ftc_controller",
+    "sinus_bringup",
+)
 EXECUTABLES = {
     "sinus_robot_sim": ("plant_node", "bridge_node"),
     "sinus_master_input": ("master_node",),
+    "sinus_fdi_observer": ("diagnosis_node", "identify"),
     "sinus_ftc_controller": ("controller_node",),
     "sinus_bringup": ("recorder", "scenario", "demo"),
 }

@@ -40,7 +40,7 @@ from sinus_bringup.fdi_score import (
 )
 
 NORMAL = "normal"
-NOT_FDI = ("multisine", "steps")  # identification and step-response scenarios
+NOT_FDI = ("multisine", "identification_access", "steps")  # identification, step response
 
 
 def fdi_scenarios() -> list[str]:

@@ -27,7 +27,7 @@ from sinus_robot_sim.joints import JOINT_NAMES, ConfigError
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
 from sinus_robot_sim.plant_node import default_plant_file
 
-from sinus_fdi_observer.diagnosis import DiagnosisStep
+from sinus_fdi_observer.diagnosis import STALE, DiagnosisStep
 from sinus_fdi_observer.model import ModelError, default_model_path
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_fdi_observer.pipeline import MODELS, Measurement, StepPairer, build_core
@@ -83,9 +83,23 @@ class DiagnosisNode(GraphNode):
             )
         except (ModelError, SettingsError, ConfigError, OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
+        self.stale_after_s = self.declare(
+            "stale_after_s",
+            0.5,
+            "Real time: report every joint STALE when no measurement came for this long [s].",
+            low=0.01,
+            high=60.0,
+        )
         self.observer = observer
         self.pairer = StepPairer(wait=self.lockstep())
         self.last_diagnostics_ns: int | None = None
+        self.last_step: DiagnosisStep | None = None
+        self.last_data_ns = self.get_clock().now().nanoseconds
+        self.stale = False
+        if not self.lockstep():
+            # In lock-step data stops only when the run does; in real time a silent sensor
+            # is itself news (diagnostic_updater's STALE).
+            self.create_timer(self.stale_after_s / 2.0, self.check_stale)
 
         self.pub_estimate = self.counted_publisher(graph.FDI_STATE_ESTIMATE, JointState)
         self.pub_sensor = self.counted_publisher(graph.FDI_SENSOR_FAULT_ESTIMATE, JointState)
@@ -128,7 +142,29 @@ class DiagnosisNode(GraphNode):
     def process(self) -> None:
         for m, u in self.pairer.ready():
             step = self.core.step(m.t_ns, m.position, m.velocity, m.effort, u)
+            self.last_step = step
+            self.last_data_ns = self.get_clock().now().nanoseconds
+            self.stale = False
             self.publish(step)
+
+    def check_stale(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self.stale or now - self.last_data_ns < self.stale_after_s * 1e9:
+            return
+        self.stale = True
+        array = DiagnosticArray()
+        array.header.stamp = time_msg(now)
+        for name in JOINT_NAMES:
+            array.status.append(
+                diagnostic_status(
+                    f"diagnosis: {name}",
+                    name,
+                    STALE,
+                    f"no measurement for {self.stale_after_s:g} s",
+                    {"observer": self.observer},
+                )
+            )
+        self.pub_diag(array)
 
     def publish(self, s: DiagnosisStep) -> None:
         t = s.t_ns

@@ -62,7 +62,7 @@ def test_every_catalogued_scenario_loads(path: Path) -> None:
     data = yaml.safe_load(path.read_text())
     assert data["description"]
     assert path.read_text().startswith("#")  # the comment saying why the magnitude
-    if path.stem in ("normal", "multisine", "steps"):
+    if path.stem in ("normal", "multisine", "identification_access", "steps"):
         assert faults == ()
         return
     assert data["trajectory"] == "sinus_access"
