@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -53,11 +54,12 @@ def run_once(
     """One graph run (a subprocess of the orchestration script), or the one already there."""
     summary_file = out / "summary.json"
     if summary_file.is_file():
-        return dict(json.loads(summary_file.read_text()))
+        summary = dict(json.loads(summary_file.read_text()))
+        if summary.get("lost", 1) == 0:
+            return summary
+        # A run that lost messages is not a measurement: run it again.
     if out.exists():
-        import shutil
-
-        shutil.rmtree(out)  # an interrupted run: start it again
+        shutil.rmtree(out)  # an interrupted or damaged run: start it again
     command = [
         sys.executable,
         "-m",
@@ -82,7 +84,13 @@ def run_once(
             f"run {scenario} seed {seed} failed (exit {result.returncode}):\n"
             + (result.stderr or result.stdout)[-2000:]
         )
-    return dict(json.loads(summary_file.read_text()))
+    summary = dict(json.loads(summary_file.read_text()))
+    if summary["lost"] != 0:
+        raise RuntimeError(
+            f"run {scenario} seed {seed} lost {summary['lost']} messages "
+            f"({summary['lost_per_topic']}); see {out / 'logs'}"
+        )
+    return summary
 
 
 def score_observers(bag: Path, observers: tuple[str, ...]) -> dict[str, dict[str, Any]]:

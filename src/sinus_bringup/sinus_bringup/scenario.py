@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -441,9 +442,16 @@ def run_scenario(opts: RunOptions) -> dict[str, Any]:
     return Run(opts).execute()
 
 
+def _terminate(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     opts = parse_args(argv)
     created = not opts.out.exists()
+    # SIGTERM (a benchmark or CI stopping us) takes the same path as Ctrl-C, so the
+    # processes of the run are stopped and none is left behind in the run's domain.
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         summary = run_scenario(opts)
     except scenario_files.ScenarioError as exc:

@@ -116,20 +116,27 @@ def replay(
     velocity: FloatArray,
     effort: FloatArray,
     commands: dict[int, FloatArray],
-    *,
-    wait: bool = True,
 ) -> list[DiagnosisStep]:
-    """Run `core` over a recorded run: measurements (T,4) stamped `stamps`, commands by stamp."""
-    pairer = StepPairer(wait=wait)
+    """Run `core` over a recorded run: measurements (T,4) stamped `stamps`, commands by stamp.
+
+    Each measurement is paired as the node pairs it (`StepPairer`): with the command
+    stamped at the previous measurement, the torque sensor's reading for the first one.
+    A recording can lack that command (a real-time run answers only some states, a
+    damaged bag loses some): then the latest command stamped before stands in, as the
+    real-time node would have used it, and every measurement is processed.
+    """
+    by_stamp = np.array(sorted(commands), dtype=np.int64)
     out: list[DiagnosisStep] = []
-    by_stamp = sorted(commands)
-    ci = 0
     for k, t in enumerate(stamps):
-        # Commands become available in stamp order, up to the one answering the previous state.
-        while ci < len(by_stamp) and by_stamp[ci] < int(t):
-            pairer.add_command(by_stamp[ci], commands[by_stamp[ci]])
-            ci += 1
-        pairer.add_measurement(Measurement(int(t), position[k], velocity[k], effort[k]))
-        for m, u in pairer.ready():
-            out.append(core.step(m.t_ns, m.position, m.velocity, m.effort, u))
+        if k == 0:
+            u = effort[0]
+        else:
+            prev = int(stamps[k - 1])
+            exact = commands.get(prev)
+            if exact is not None:
+                u = exact
+            else:
+                i = int(np.searchsorted(by_stamp, prev, side="right")) - 1
+                u = commands[int(by_stamp[i])] if i >= 0 else effort[k]
+        out.append(core.step(int(t), position[k], velocity[k], effort[k], u))
     return out
