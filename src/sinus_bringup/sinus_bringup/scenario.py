@@ -37,7 +37,7 @@ from sinus_bringup.processes import (
 from sinus_bringup.summary import bag_metrics, lost_messages
 from sinus_robot_sim import graph
 
-CONTROLLERS = ("flc",)
+CONTROLLERS = ("flc", "oflc", "adaptive")  # sinus_ftc_controller.controller_node.CONTROLLERS
 MODES = ("lockstep", "realtime")
 
 # (node name, package, executable), in start order: the recorder first, so it is there
@@ -68,6 +68,7 @@ EXPECTED_GRAPH = {
     graph.FDI_SENSOR_FAULT_ESTIMATE.name: (1, 1),
     graph.FDI_RESIDUALS.name: (1, 1),
     graph.FDI_THRESHOLDS.name: (1, 1),
+    graph.FTC_GAINS.name: (1, 1),
 }
 
 

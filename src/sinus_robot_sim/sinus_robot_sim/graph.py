@@ -78,6 +78,8 @@ FDI_SENSOR_FAULT_ESTIMATE = Topic(
 )
 FDI_RESIDUALS = Topic("/fdi/residuals", "sensor_msgs/msg/JointState", STREAM_QOS)
 FDI_THRESHOLDS = Topic("/fdi/thresholds", "sensor_msgs/msg/JointState", STREAM_QOS)
+# The controller's gain scale per joint, one message per command (sinus_ftc_controller).
+FTC_GAINS = Topic("/ftc/gains", "sensor_msgs/msg/JointState", STREAM_QOS)
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK,
@@ -95,6 +97,7 @@ ALL_TOPICS: tuple[Topic, ...] = (
     FDI_SENSOR_FAULT_ESTIMATE,
     FDI_RESIDUALS,
     FDI_THRESHOLDS,
+    FTC_GAINS,
 )
 
 # The service the orchestration calls once the whole graph is connected; the plant
