@@ -10,6 +10,7 @@ import contextlib
 import json
 import os
 import signal
+import threading
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -110,26 +111,33 @@ class GraphNode(Node):
         os.replace(tmp, path)
 
 
-def _interrupt(_signum: int, _frame: object) -> None:
-    raise KeyboardInterrupt
+_STOP = threading.Event()
+
+
+def _request_stop(_signum: int, _frame: object) -> None:
+    # Only a flag: an exception raised from a signal handler can land inside rclpy's
+    # native code (taking a message) and come out as an unrelated RuntimeError.
+    _STOP.set()
 
 
 def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
     """The Jazzy main(): spin until SIGINT/SIGTERM, then flush, write stats and shut down.
 
     rclpy's own signal handler would shut the context down at once, and a publisher of a
-    shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM stop
-    the spin with KeyboardInterrupt instead, and every publisher first waits (up to 1 s)
-    until its reliable subscribers (the recorder among them) acknowledged what it sent.
+    shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM only
+    set a flag the spin loop checks between callbacks (within 0.1 s), and every publisher
+    first waits (up to 1 s) until its reliable subscribers (the recorder among them)
+    acknowledged what it sent.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    _STOP.clear()
+    signal.signal(signal.SIGINT, _request_stop)
+    signal.signal(signal.SIGTERM, _request_stop)
     node: GraphNode | None = None
     code = 0
     try:
         node = node_factory()
-        while rclpy.ok():
+        while rclpy.ok() and not _STOP.is_set():
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
