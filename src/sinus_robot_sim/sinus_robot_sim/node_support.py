@@ -81,7 +81,7 @@ class GraphNode(Node):
         self._publishers_to_flush.append(publisher)
         return publish
 
-    def flush(self, timeout_s: float = 1.0) -> None:
+    def flush(self, timeout_s: float = 5.0) -> None:
         """Wait until every reliable subscriber acknowledged what this node published."""
         for publisher in self._publishers_to_flush:
             with contextlib.suppress(Exception):
@@ -126,7 +126,7 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
     rclpy's own signal handler would shut the context down at once, and a publisher of a
     shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM only
     set a flag the spin loop checks between callbacks (within 0.1 s), and every publisher
-    first waits (up to 1 s) until its reliable subscribers (the recorder among them)
+    first waits (up to 5 s) until its reliable subscribers (the recorder among them)
     acknowledged what it sent.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
