@@ -185,7 +185,8 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         f"{report['runs']} runs: scenarios {', '.join(report['scenarios'])}; "
         f"seeds {report['seeds']}; lock-step; FLC in the loop; "
-        f"graph wall time {report['wall_time_s']:.0f} s.",
+        f"{report['runs_reused']} runs reused from an earlier invocation, the others took "
+        f"{report['wall_time_s']:.0f} s of wall time.",
         "",
         "| observer | faults | detected | identified correctly | delay median / max [ms] "
         "| abrupt delay median / max [ms] | identification delay median / max [ms] "
@@ -250,10 +251,15 @@ def benchmark_fdi(args: argparse.Namespace) -> int:
     done = 0
     results: dict[tuple[str, int], dict[str, Any]] = {}
 
+    reused = 0
+
     def one(item: tuple[str, int]) -> tuple[tuple[str, int], dict[str, Any]]:
+        nonlocal reused
         scenario, seed = item
         duration = args.normal_duration if scenario == NORMAL else None
         run_dir = runs_dir / f"{scenario}_seed{seed}"
+        if (run_dir / "summary.json").is_file():
+            reused += 1
         summary = run_once(scenario, seed, run_dir, duration, args.graph_observer)
         return item, {"summary": summary, "bag": run_dir / "bag"}
 
@@ -303,6 +309,7 @@ def benchmark_fdi(args: argparse.Namespace) -> int:
         "graph_observer": args.graph_observer,
         "graph_consistent_runs": consistent,
         "wall_time_s": graph_wall,
+        "runs_reused": reused,
         "observers": {name: aggregate(per_run, name) for name in observers},
         "per_run": per_run,
     }
