@@ -6,7 +6,7 @@ STAMPS := .stamps
 ROS_SYSTEM := $(wildcard /opt/ros/jazzy/setup.bash)
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate
+.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate bench
 
 all: build
 
@@ -59,6 +59,12 @@ model: build
 	  --observer gmo --seed 1 --out $(MODEL_RUNS)/multisine_seed1 --quiet
 	./env.sh python -m sinus_fdi_observer.identify $(MODEL_RUNS)/multisine_seed0/bag \
 	  $(MODEL_RUNS)/access_seed0/bag --evaluate $(MODEL_RUNS)/multisine_seed1/bag --out $(MODEL_FILE)
+
+# The benchmarks (lock-step, 10 seeds): fault detection and identification, then the
+# paper's Fig. 24 comparison of the controllers. Runs already in bags/bench are reused.
+bench: build
+	./env.sh python -m sinus_bringup.benchmark fdi --out bags/bench/fdi
+	./env.sh python -m sinus_bringup.benchmark ftc --out bags/bench/ftc
 
 # The diagnosis thresholds (sinus_fdi_observer/config/diagnosis.yaml) from healthy runs on
 # seeds 100-104, never the benchmark's. Run after `make model`. About 6 minutes.

@@ -1,6 +1,7 @@
 """Benchmarks that write JSON (and a readable Markdown table).
 
     ./env.sh python -m sinus_bringup.benchmark fdi --out DIR [--seeds N] [--jobs J]
+    ./env.sh python -m sinus_bringup.benchmark ftc --out DIR [--seeds N] [--jobs J]
 
 `fdi`: every fault scenario of the catalogue and the normal scenario, over N seeds, in
 lock-step. Each scenario and seed runs through the whole graph once (FLC in the loop, the
@@ -49,7 +50,13 @@ def fdi_scenarios() -> list[str]:
 
 
 def run_once(
-    scenario: str, seed: int, out: Path, duration: float | None, observer: str
+    scenario: str,
+    seed: int,
+    out: Path,
+    duration: float | None,
+    observer: str,
+    *,
+    controller: str = "flc",
 ) -> dict[str, Any]:
     """One graph run (a subprocess of the orchestration script), or the one already there."""
     summary_file = out / "summary.json"
@@ -67,7 +74,7 @@ def run_once(
         "--scenario",
         scenario,
         "--controller",
-        "flc",
+        controller,
         "--observer",
         observer,
         "--seed",
@@ -320,6 +327,146 @@ def benchmark_fdi(args: argparse.Namespace) -> int:
     return 0
 
 
+# The paper's Fig. 24: tip position error min / mean / max [mm].
+PAPER_FIG24 = {
+    ("normal", "adaptive"): (1.8, 2.3, 3.6),
+    ("faulty", "adaptive"): (0.8, 2.45, 7.1),
+    ("faulty", "oflc"): (6.0, 8.4, 20.0),
+    ("faulty", "flc"): (7.3, 35.0, 72.0),
+}
+FTC_FAULTY = ("actuator", "sensor", "actuator_sensor")
+FTC_CONTROLLERS = ("flc", "oflc", "adaptive")
+
+
+def tip_errors_mm(bag: Path) -> Any:
+    """The per-step tip error [mm] of a run (true tip against the setpoint's tip)."""
+    import numpy as np
+
+    from sinus_bringup.bag_io import read_messages
+    from sinus_bringup.summary import paired
+    from sinus_robot_sim import graph
+
+    tip: dict[int, Any] = {}
+    want: dict[int, Any] = {}
+    for topic, _t, msg in read_messages(
+        bag, topics=[graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name]
+    ):
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        p = msg.pose.position
+        (tip if topic == graph.PLANT_MEASURED_CP.name else want)[stamp] = np.array([p.x, p.y, p.z])
+    actual, wanted = paired(tip, want)
+    return np.linalg.norm(actual - wanted, axis=1) * 1000.0
+
+
+def ftc_figure(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [f"{r['scenario']}\n{r['controller']}" for r in rows]
+    means = [r["tip_error_mm"]["mean"] for r in rows]
+    lows = [r["tip_error_mm"]["mean"] - r["tip_error_mm"]["min"] for r in rows]
+    highs = [r["tip_error_mm"]["max"] - r["tip_error_mm"]["mean"] for r in rows]
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    colors = {"flc": "tab:red", "oflc": "tab:orange", "adaptive": "tab:green"}
+    ax.bar(
+        range(len(rows)),
+        means,
+        yerr=[lows, highs],
+        capsize=4,
+        color=[colors[r["controller"]] for r in rows],
+    )
+    ax.set_xticks(range(len(rows)), labels, fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("tip position error [mm] (bar: mean; whiskers: min, max)")
+    ax.set_title("Tip error by condition and controller (cf. the paper's Fig. 24)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def benchmark_ftc(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    out: Path = args.out
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    cells = [("normal", "adaptive")] + [(s, c) for s in FTC_FAULTY for c in FTC_CONTROLLERS]
+    matrix = [(s, c, seed) for s, c in cells for seed in range(args.seeds)]
+    print(f"[ftc] {len(matrix)} runs, {args.jobs} at a time", flush=True)
+    start = time.monotonic()
+
+    def one(item: tuple[str, str, int]) -> tuple[tuple[str, str, int], Path]:
+        scenario, controller, seed = item
+        run_dir = runs_dir / f"{scenario}_{controller}_seed{seed}"
+        duration = args.normal_duration if scenario == NORMAL else None
+        run_once(scenario, seed, run_dir, duration, args.observer, controller=controller)
+        return item, run_dir / "bag"
+
+    bags: dict[tuple[str, str, int], Path] = {}
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        for done, (item, bag) in enumerate(pool.map(one, matrix), start=1):
+            bags[item] = bag
+            print(
+                f"[ftc] {done}/{len(matrix)} {item[0]} {item[1]} seed {item[2]} "
+                f"({time.monotonic() - start:.0f} s)",
+                flush=True,
+            )
+    rows = []
+    for scenario, controller in cells:
+        errors = np.concatenate(
+            [tip_errors_mm(bags[(scenario, controller, seed)]) for seed in range(args.seeds)]
+        )
+        condition = "normal" if scenario == NORMAL else "faulty"
+        paper = PAPER_FIG24.get((condition, controller))
+        rows.append(
+            {
+                "condition": condition,
+                "scenario": scenario,
+                "controller": controller,
+                "tip_error_mm": {
+                    "min": float(errors.min()),
+                    "mean": float(errors.mean()),
+                    "max": float(errors.max()),
+                },
+                "paper_fig24_mm": (
+                    None if paper is None else dict(zip(("min", "mean", "max"), paper, strict=True))
+                ),
+                "samples": int(errors.size),
+            }
+        )
+    report = {
+        "benchmark": "ftc",
+        "seeds": args.seeds,
+        "observer": args.observer,
+        "rows": rows,
+        "wall_time_s": time.monotonic() - start,
+    }
+    (out / "ftc.json").write_text(json.dumps(report, indent=2) + "\n")
+    lines = [
+        "# FTC benchmark (the paper's Fig. 24)",
+        "",
+        f"Lock-step, seeds 0-{args.seeds - 1}, observer {args.observer}; tip error over "
+        "seeds and time, mm.",
+        "",
+        "| condition | scenario | controller | min | mean | max | paper min / mean / max |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        t, p = r["tip_error_mm"], r["paper_fig24_mm"]
+        paper_text = "-" if p is None else f"{p['min']} / {p['mean']} / {p['max']}"
+        lines.append(
+            f"| {r['condition']} | {r['scenario']} | {r['controller']} | {t['min']:.3f} "
+            f"| {t['mean']:.3f} | {t['max']:.3f} | {paper_text} |"
+        )
+    (out / "ftc.md").write_text("\n".join(lines) + "\n")
+    ftc_figure(rows, out / "ftc.png")
+    print((out / "ftc.md").read_text())
+    print(f"[ftc] wrote {out / 'ftc.json'}, {out / 'ftc.md'} and {out / 'ftc.png'}", flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sinus_bringup.benchmark")
     sub = parser.add_subparsers(dest="which", required=True)
@@ -336,10 +483,18 @@ def main(argv: list[str] | None = None) -> int:
         default=6.0,
         help="simulated seconds of each normal run [s] (default 6)",
     )
+    ftc = sub.add_parser("ftc", help="the paper's Fig. 24: tip error by controller")
+    ftc.add_argument("--out", type=Path, required=True)
+    ftc.add_argument("--seeds", type=int, default=10)
+    ftc.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    ftc.add_argument("--observer", default="ts_rflo", choices=OBSERVERS)
+    ftc.add_argument("--normal-duration", type=float, default=6.0)
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error("--seeds must be >= 1")
     try:
+        if args.which == "ftc":
+            return benchmark_ftc(args)
         return benchmark_fdi(args)
     except (scenario_files.ScenarioError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
