@@ -11,6 +11,7 @@ import json
 import os
 import signal
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -82,10 +83,15 @@ class GraphNode(Node):
         return publish
 
     def flush(self, timeout_s: float = 5.0) -> None:
-        """Wait until every reliable subscriber acknowledged what this node published."""
+        """Wait until every reliable subscriber acknowledged what this node published, at
+        most `timeout_s` in all (a subscriber that has already gone never acknowledges)."""
+        deadline = time.monotonic() + timeout_s
         for publisher in self._publishers_to_flush:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                return
             with contextlib.suppress(Exception):
-                publisher.wait_for_all_acked(Duration(seconds=timeout_s))
+                publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
 
     def lockstep(self) -> bool:
         """True when the graph runs on the plant's /clock (use_sim_time)."""
