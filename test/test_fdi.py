@@ -120,12 +120,20 @@ def test_the_graph_computes_what_the_core_computes(
         core, rec.stamps, rec.measured, rec.measured_velocity, rec.measured_effort, rec.commands
     )
     residuals = {
-        stamp(msg): np.asarray(msg.effort)
+        stamp(msg): (np.asarray(msg.position), np.asarray(msg.velocity), np.asarray(msg.effort))
         for _topic, _t, msg in read_messages(bag, topics=["/fdi/residuals"])
     }
-    assert len(steps) == len(residuals)
+    estimates = {
+        stamp(msg): np.asarray(msg.effort)
+        for _topic, _t, msg in read_messages(bag, topics=["/fdi/state_estimate"])
+    }
+    assert len(steps) == len(residuals) == len(estimates)
     for s in steps:
-        np.testing.assert_array_equal(s.residual_torque, residuals[s.t_ns])
+        position, sensor, torque = residuals[s.t_ns]
+        np.testing.assert_array_equal(s.residual_position, position)
+        np.testing.assert_array_equal(s.residual_sensor, sensor)
+        np.testing.assert_array_equal(s.residual_torque, torque)
+        np.testing.assert_array_equal(s.actuator_fault, estimates[s.t_ns])
     replayed = events_from_steps(steps)
     assert rec.diagnostics is not None
     for mine, theirs in zip(replayed, rec.diagnostics, strict=True):

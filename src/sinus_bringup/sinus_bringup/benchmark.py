@@ -40,6 +40,7 @@ from sinus_bringup.fdi_score import (
     load_recording,
     score,
 )
+from sinus_bringup.summary import tip_errors_of_bag
 
 NORMAL = "normal"
 NOT_FDI = ("multisine", "identification_access", "steps")  # identification, step response
@@ -338,26 +339,6 @@ FTC_FAULTY = ("actuator", "sensor", "actuator_sensor")
 FTC_CONTROLLERS = ("flc", "oflc", "adaptive")
 
 
-def tip_errors_mm(bag: Path) -> Any:
-    """The per-step tip error [mm] of a run (true tip against the setpoint's tip)."""
-    import numpy as np
-
-    from sinus_bringup.bag_io import read_messages
-    from sinus_bringup.summary import paired
-    from sinus_robot_sim import graph
-
-    tip: dict[int, Any] = {}
-    want: dict[int, Any] = {}
-    for topic, _t, msg in read_messages(
-        bag, topics=[graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name]
-    ):
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        p = msg.pose.position
-        (tip if topic == graph.PLANT_MEASURED_CP.name else want)[stamp] = np.array([p.x, p.y, p.z])
-    actual, wanted = paired(tip, want)
-    return np.linalg.norm(actual - wanted, axis=1) * 1000.0
-
-
 def ftc_figure(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib
 
@@ -416,7 +397,10 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
     rows = []
     for scenario, controller in cells:
         errors = np.concatenate(
-            [tip_errors_mm(bags[(scenario, controller, seed)]) for seed in range(args.seeds)]
+            [
+                1000.0 * tip_errors_of_bag(bags[(scenario, controller, seed)])
+                for seed in range(args.seeds)
+            ]
         )
         condition = "normal" if scenario == NORMAL else "faulty"
         paper = PAPER_FIG24.get((condition, controller))

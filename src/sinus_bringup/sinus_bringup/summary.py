@@ -54,6 +54,24 @@ def paired(
     return a, w
 
 
+def tip_errors(tip: dict[int, np.ndarray], tip_set: dict[int, np.ndarray]) -> np.ndarray:
+    """Per-sample distance [m] of each true tip from the setpoint's tip (`paired`)."""
+    actual, wanted = paired(tip, tip_set)
+    return np.linalg.norm(actual - wanted, axis=1) if actual.size else np.zeros(0)
+
+
+def tip_errors_of_bag(bag: Path) -> np.ndarray:
+    """The per-step tip error [m] of a recorded run."""
+    tip: dict[int, np.ndarray] = {}
+    tip_set: dict[int, np.ndarray] = {}
+    topics = [graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name]
+    for topic, _t, msg in read_messages(bag, topics=topics):
+        p = msg.pose.position
+        target = tip if topic == graph.PLANT_MEASURED_CP.name else tip_set
+        target[_stamp(msg)] = np.array([p.x, p.y, p.z])
+    return tip_errors(tip, tip_set)
+
+
 def bag_metrics(bag: Path) -> dict[str, Any]:
     """tip_error_mm, joint_rms_error and messages (count per topic) of one bag."""
     tip: dict[int, np.ndarray] = {}
@@ -73,16 +91,15 @@ def bag_metrics(bag: Path) -> dict[str, Any]:
             q_meas[_stamp(msg)] = np.asarray(msg.position, dtype=float)
         elif topic == graph.MASTER_SETPOINT_JS.name:
             q_set[_stamp(msg)] = np.asarray(msg.position, dtype=float)
-    actual, wanted = paired(tip, tip_set)
-    tip_errors = np.linalg.norm(actual - wanted, axis=1) if actual.size else np.zeros(0)
+    errors = tip_errors(tip, tip_set)
     measured, desired = paired(q_meas, q_set)
     if measured.size:
         joint_rms = np.sqrt(np.mean((measured - desired) ** 2, axis=0))
     else:
         joint_rms = np.full(len(JOINT_NAMES), np.nan)
     return {
-        "tip_error_mm": error_stats_mm(tip_errors),
-        "tip_error_samples": int(tip_errors.size),
+        "tip_error_mm": error_stats_mm(errors),
+        "tip_error_samples": int(errors.size),
         "joint_rms_error": {n: float(v) for n, v in zip(JOINT_NAMES, joint_rms, strict=True)},
         "joint_rms_error_units": {
             "translation": "m",

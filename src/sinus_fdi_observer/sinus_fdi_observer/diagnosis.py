@@ -225,7 +225,6 @@ class DiagnosisCore:
             maxlen=config.rewind_steps
         )
         self.started = False
-        self.encoder_offset = np.zeros(N_JOINTS)
         self.torque_sensor_fault = np.zeros(N_JOINTS)
         # What the fault estimates read while healthy: the identified model's error at the
         # current operating point (a linear model of a nonlinear plant), followed slowly

@@ -288,7 +288,6 @@ class MomentumObserver:
         self.inertia_prev: FloatArray | None = None
         self.fault = np.zeros(N_JOINTS)
         self.residual_scale = np.ones(N_JOINTS)
-        self.sensor_hold = np.zeros(N_JOINTS, dtype=bool)
 
     def reset(self, y0: FloatArray, v0: FloatArray) -> None:
         inertia, _, _, _ = dynamics_terms(y0, v0, self.params)
