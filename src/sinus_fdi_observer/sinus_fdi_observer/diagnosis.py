@@ -221,9 +221,10 @@ class DiagnosisCore:
         self.th_fault = SlidingThreshold(config.fault_threshold, config.dt, config.shape)
         self.verdicts = [JointVerdict() for _ in JOINT_NAMES]
         self.torque_window: deque[FloatArray] = deque(maxlen=max(1, config.torque_filter_steps))
-        self.history: deque[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray]] = deque(
-            maxlen=config.rewind_steps
-        )
+        # (stamp, O_tau state, O_tau fault, torque sensor, reading, O_u fault) per step.
+        self.history: deque[
+            tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+        ] = deque(maxlen=config.rewind_steps)
         self.started = False
         self.torque_sensor_fault = np.zeros(N_JOINTS)
         # What the fault estimates read while healthy: the identified model's error at the
@@ -281,9 +282,22 @@ class DiagnosisCore:
 
         if isinstance(self.obs_tau, ModelObserver):
             self.history.append(
-                (t_ns, self.obs_tau.x.copy(), self.obs_tau.fault.copy(), tau_sensor.copy(), y)
+                (
+                    t_ns,
+                    self.obs_tau.x.copy(),
+                    self.obs_tau.fault.copy(),
+                    tau_sensor.copy(),
+                    y,
+                    self.obs_u.fault.copy(),
+                )
             )
-        out_u = self.obs_u.step(y, v, u_prev, torque_z, torque_raw_z)
+        # A joint whose encoder fault is identified: O_u tracks on the corrected reading,
+        # so its actuator-fault estimate does not take the encoder's error for a torque.
+        encoder_out = self._encoder_identified()
+        y_u = y
+        if encoder_out.any() and isinstance(self.obs_tau, ModelObserver):
+            y_u = np.where(encoder_out, y - self.obs_tau.sensor_offset, y)
+        out_u = self.obs_u.step(y_u, v, u_prev, torque_z, torque_raw_z)
         out_tau = self.obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
 
         fault_u = out_u.fault - self.baseline_u
@@ -343,7 +357,13 @@ class DiagnosisCore:
         actuator_fault = fault_u
         if cfg.observer == "ts_rflo":
             actuator_fault = self._ts_fault_estimate(
-                fault_u, fault_tau, out_tau.residual, r_torque, th_sensor, th_fault_tau
+                fault_u,
+                fault_tau,
+                out_tau.residual,
+                r_torque,
+                th_sensor,
+                th_fault_tau,
+                self._encoder_identified(),
             )
         encoder_fault, position = self._sensor_estimates(y, out_u, fault_u, r_torque)
         return DiagnosisStep(
@@ -410,6 +430,11 @@ class DiagnosisCore:
         others = [i for i in range(N_JOINTS) if i != j]
         return any(0 <= t_ns - int(self.torque_event_ns[i]) <= window for i in others)
 
+    def _encoder_identified(self) -> npt.NDArray[np.bool_]:
+        return np.array(
+            [vd.level == ERROR and vd.sensor_channel == "encoder" for vd in self.verdicts]
+        )
+
     def _on_identified(self, j: int, vd: JointVerdict) -> None:
         """An encoder fault: restart O_tau on that joint from before the detection and run
         it on the model alone, so the encoder's error shows as y - yhat."""
@@ -428,20 +453,28 @@ class DiagnosisCore:
         if start is None:
             return
         # Back to the state and fault estimate from before the encoder went wrong, forward
-        # on the model alone (driven by the torque sensor) to now; the reading's mean
-        # offset from that prediction is the encoder fault, removed from then on.
+        # on the model alone (driven by the torque sensor) to now. The reading's offset
+        # from that prediction at the detection step is the encoder fault, removed from
+        # then on: later steps answer the controller's reaction to the faulty reading,
+        # and the identified model's torque gain (0.3-0.5 of the physical one, see
+        # model.yaml) under-predicts that motion, which would bias a mean over them.
         x_j = history[start][1][j].copy()
         fault = obs.fault.copy()
         fault[j] = history[start][2][j]
         offsets = []
-        for _t, _x, _f, tau, y in history[start:]:
+        for _t, _x, _f, tau, y, _fu in history[start:]:
             x_all = obs.x.copy()
             x_all[j] = x_j
             x_j = obs._propagate(x_all, tau, fault)[j]
             offsets.append(y[j] - (obs.model.C[j] @ x_j + obs.model.c0[j]))
         obs.x[j] = x_j
         obs.fault[j] = fault[j]
-        obs.sensor_offset[j] = float(np.mean(offsets))
+        if isinstance(self.obs_u, ModelObserver):
+            # O_u restarts from the same state and its own fault estimate from before the
+            # detection: it tracks on the corrected reading from now on.
+            self.obs_u.x[j] = x_j
+            self.obs_u.fault[j] = history[start][5][j]
+        obs.sensor_offset[j] = float(offsets[0])
         obs.sensor_hold[j] = True
 
     def _ts_fault_estimate(
@@ -452,17 +485,24 @@ class DiagnosisCore:
         r_torque: FloatArray,
         th_sensor: FloatArray,
         th_fault_tau: FloatArray,
+        encoder_out: npt.NDArray[np.bool_],
     ) -> FloatArray:
         """The T-S fuzzy RFLO's fault estimate (eq. 27: the robust estimate plus the fuzzy
         term): one rule says "the torque sensor agrees with the encoder" (the torque-driven
         observer O_tau is consistent: its residual and fault estimate are near zero), and
         then the torque channel, a direct measurement of applied minus commanded torque,
         is the fault; otherwise the position-based estimate of O_u stands. Detection and
-        identification use O_u's own estimate, so the bank's evidence stays independent."""
+        identification use O_u's own estimate, so the bank's evidence stays independent.
+
+        On a joint whose encoder fault is identified, O_tau runs on the model alone and its
+        consistency says nothing; the identification found the torque sensor healthy
+        there, so the torque channel is the estimate. (Fed back by the OFLC, O_u's
+        position-based estimate lags the loop by its own dynamics and, at the size of
+        the corrective torques, cancels them into a slow limit cycle.)"""
         s = self.config.gains.ts_sharpness
         consistent_r = 1.0 / (1.0 + np.exp(s * (np.abs(residual_tau) / th_sensor - 1.0)))
         consistent_f = 1.0 / (1.0 + np.exp(s * (np.abs(fault_tau) / th_fault_tau - 1.0)))
-        trust = consistent_r * consistent_f
+        trust = np.where(encoder_out, 1.0, consistent_r * consistent_f)
         result: FloatArray = fault_u + trust * (r_torque - fault_u)
         return result
 

@@ -332,3 +332,56 @@ def test_observer_flags_right_after_a_torque_side_fault_elsewhere_count_as_coupl
     assert (final[3].level == ERROR) is flagged
     if flagged:
         assert final[3].sensor_channel == "encoder"
+
+
+def test_encoder_estimate_is_taken_before_the_loop_reacts_to_the_faulty_reading() -> None:
+    """A controller answers an encoder jump at once with a torque kick; the identified
+    model under-predicts the plant's answer (here the plant's torque gain is twice the
+    model's). The estimate comes from the detection step, before that answer."""
+    core = DiagnosisCore(config("ts_rflo"), MODEL)
+    plant = Plant(np.zeros(4))
+    plant.b = 2.0 * plant.b
+    rng = np.random.default_rng(3)
+    u_prev = np.zeros(4)
+    bias, onset = 0.01, 300
+    steps = []
+    for k in range(700):
+        y = plant.step(u_prev)
+        y_meas = y + rng.standard_normal(4) * ENCODER_STD
+        if k >= onset:
+            y_meas[2] += bias
+        tau = u_prev + rng.standard_normal(4) * TORQUE_STD
+        steps.append(core.step(k * 2_000_000, y_meas, np.zeros(4), tau, u_prev))
+        u_prev = 0.5 * command(k)
+        if onset <= k < onset + 10:  # the loop's reaction to the jump it sees
+            u_prev[2] -= 2e-4
+    final = steps[-1].verdicts[2]
+    assert final.level == ERROR and final.sensor_channel == "encoder"
+    assert steps[-1].encoder_fault[2] == pytest.approx(bias, rel=0.03)
+
+
+def test_ts_actuator_estimate_on_an_identified_encoder_fault_is_the_torque_channel() -> None:
+    """Actuator and encoder fault on one joint of a plant the model knows only roughly
+    (torque gain 1.5x the model's): once the encoder fault is identified, the T-S
+    estimate is the torque sensor's measure of the fault, not the position-based one
+    (which reads 1.5x the fault here, the model's gain error)."""
+    core = DiagnosisCore(config("ts_rflo"), MODEL)
+    plant = Plant(np.zeros(4))
+    plant.b = 1.5 * plant.b
+    rng = np.random.default_rng(4)
+    u_prev = np.zeros(4)
+    fault, bias, onset = 2e-4, 0.01, 300
+    steps = []
+    for k in range(900):
+        f = np.array([0.0, 0.0, 0.0, fault if k >= onset else 0.0])
+        y = plant.step(u_prev + f)
+        y_meas = y + rng.standard_normal(4) * ENCODER_STD
+        if k >= onset:
+            y_meas[3] += bias
+        tau = u_prev + f + rng.standard_normal(4) * TORQUE_STD
+        steps.append(core.step(k * 2_000_000, y_meas, np.zeros(4), tau, u_prev))
+        u_prev = 0.5 * command(k)
+    assert steps[-1].verdicts[3].identified_as == "actuator_sensor"
+    late = np.array([s.actuator_fault[3] for s in steps[-200:]])
+    assert np.mean(late) == pytest.approx(fault, rel=0.1)
+    assert np.std(late) < 0.1 * fault
