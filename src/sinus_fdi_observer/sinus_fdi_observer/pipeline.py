@@ -73,6 +73,12 @@ class StepPairer:
     for it. The first measurement has no command before it: the torque sensor's reading
     stands in (the torque channel starts at zero). With ``wait=False`` (real time) the
     latest command received so far is used at once.
+
+    A command newer than the awaited one means the awaited one will never come (commands
+    arrive in order): a node started late, whose transient-local history of commands
+    begins after that of the measurements, or a lost message. Then the latest command
+    stamped before stands in (the torque sensor's reading if there is none), as in
+    `replay`, so the node goes on instead of waiting for ever.
     """
 
     def __init__(self, *, wait: bool = True) -> None:
@@ -98,6 +104,9 @@ class StepPairer:
                 u = self.commands[self.prev_stamp]
             elif not self.wait and self.latest_command is not None:
                 u = self.latest_command
+            elif self.commands and max(self.commands) > self.prev_stamp:
+                earlier = [k for k in self.commands if k < self.prev_stamp]
+                u = self.commands[max(earlier)] if earlier else m.effort
             else:
                 return
             self.pending.pop(0)

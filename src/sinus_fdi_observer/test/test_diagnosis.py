@@ -306,6 +306,25 @@ def test_pairer_waits_for_the_command_that_led_to_a_state() -> None:
     assert len(out) == 1 and out[0][0] is m1 and np.all(out[0][1] == 0.25)
 
 
+def test_pairer_goes_on_when_the_awaited_command_can_no_longer_come() -> None:
+    """A node started late: its history of commands begins after the measurements'."""
+    pairer = StepPairer(wait=True)
+    for k in range(4):
+        pairer.add_measurement(Measurement(2 * k, np.zeros(4), np.zeros(4), np.full(4, 0.5)))
+    assert len(list(pairer.ready())) == 1  # stamp 0; stamp 2 awaits the command of 0
+    pairer.add_command(4, np.full(4, 0.25))  # 0 and 2 will never come: 4 is newer
+    out = list(pairer.ready())
+    assert [m.t_ns for m, _ in out] == [2, 4, 6]
+    assert np.all(out[0][1] == 0.5)  # no command before 0: the torque sensor stands in
+    assert np.all(out[1][1] == 0.5)  # nor before 2
+    assert np.all(out[2][1] == 0.25)  # 6 has its own again
+    pairer.add_measurement(Measurement(8, np.zeros(4), np.zeros(4), np.zeros(4)))
+    assert list(pairer.ready()) == []  # and waits for the command of 6 as before
+    pairer.add_command(6, np.full(4, 0.75))
+    out = list(pairer.ready())
+    assert [m.t_ns for m, _ in out] == [8] and np.all(out[0][1] == 0.75)
+
+
 def test_realtime_pairer_uses_the_latest_command() -> None:
     pairer = StepPairer(wait=False)
     pairer.add_measurement(Measurement(0, np.zeros(4), np.zeros(4), np.zeros(4)))
