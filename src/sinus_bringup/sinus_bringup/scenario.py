@@ -51,6 +51,10 @@ NODES = (
     ("master", "sinus_master_input", "master_node"),
 )
 
+# Nodes --kill may take down: the loop is built to go on without them (the controller
+# falls back to the FLC without the observer). The loop waits for the others in lock-step.
+KILLABLE = ("diagnosis",)
+
 # What "connected" means: per topic, at least this many publishers and subscriptions.
 EXPECTED_GRAPH = {
     graph.CLOCK.name: (1, 2),
@@ -83,6 +87,9 @@ class RunOptions:
     seed: int = 0
     rate_hz: float = 500.0
     quiet: bool = False
+    kill_node: str | None = None  # SIGKILL this node at kill_at_s of run time
+    kill_at_s: float | None = None
+    restart_after_s: float | None = None  # and start it again this much later
 
 
 def node_parameters(
@@ -133,6 +140,12 @@ class Run:
         self.dir = opts.out
         self.processes: list[NodeProcess] = []
         self.graph_snapshot: dict[str, dict[str, list[str]]] = {}
+        self.commands: dict[str, list[str]] = {}
+        self.env: dict[str, str] = {}
+        # --kill / --restart-after: what was done, at what run time [s].
+        self.interventions: list[dict[str, Any]] = []
+        self._killed = False
+        self._restarted = False
         self.steps = round(self.duration_s * opts.rate_hz)
 
     def say(self, text: str) -> None:
@@ -160,7 +173,7 @@ class Run:
         )
         wall_start = time.monotonic()
         with isolated_domain() as domain:
-            env = ros_environment(domain)
+            env = self.env = ros_environment(domain)
             self.say(
                 f"[scenario] {self.scenario.name} / {opts.controller} / {opts.mode}, "
                 f"{self.duration_s:g} s at {opts.rate_hz:g} Hz, seed {opts.seed}, "
@@ -176,6 +189,7 @@ class Run:
                         "--params-file",
                         str(params_file),
                     ]
+                    self.commands[name] = command
                     proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", env)
                     proc.start()
                     self.processes.append(proc)
@@ -205,6 +219,30 @@ class Run:
                     f"({proc.log_path}) ends:\n{proc.log_tail()}"
                 )
 
+    def intervene(self, t_s: float) -> None:
+        """--kill and --restart-after, at run time t_s (simulated in lock-step)."""
+        opts = self.opts
+        if opts.kill_node is None or opts.kill_at_s is None:
+            return
+        if not self._killed and t_s >= opts.kill_at_s:
+            proc = next(p for p in self.processes if p.name == opts.kill_node)
+            proc.kill()
+            self.processes.remove(proc)
+            self._killed = True
+            self.interventions.append({"node": proc.name, "action": "SIGKILL", "at_s": t_s})
+            self.say(f"[scenario] t = {t_s:6.2f} s: killed {proc.name} (SIGKILL)")
+        restart = opts.restart_after_s
+        due = restart is not None and t_s >= opts.kill_at_s + restart
+        if self._killed and not self._restarted and due:
+            name = opts.kill_node
+            log = self.dir / "logs" / f"{name}.restarted.log"
+            proc = NodeProcess(name, self.commands[name], log, self.env)
+            proc.start()
+            self.processes.append(proc)
+            self._restarted = True
+            self.interventions.append({"node": name, "action": "restart", "at_s": t_s})
+            self.say(f"[scenario] t = {t_s:6.2f} s: restarted {name}")
+
     def wait_connected(self, orchestrator: _Orchestrator) -> None:
         def connected() -> bool:
             self.check_alive()
@@ -229,6 +267,7 @@ class Run:
             count = self.recorded().get(graph.CLOCK.name, 0)
             if count >= final:
                 return
+            self.intervene(count / self.opts.rate_hz)
             now = time.monotonic()
             if count != last_count:
                 last_count, last_change = count, now
@@ -246,9 +285,11 @@ class Run:
             time.sleep(0.1)
 
     def wait_realtime(self) -> None:
-        end = time.monotonic() + self.duration_s
+        start = time.monotonic()
+        end = start + self.duration_s
         while time.monotonic() < end:
             self.check_alive()
+            self.intervene(time.monotonic() - start)
             time.sleep(min(0.1, max(0.0, end - time.monotonic())))
 
     def stop_nodes(self) -> dict[str, int]:
@@ -308,6 +349,7 @@ class Run:
             **fdi,
             "graph": self.graph_snapshot,
             "published": published,
+            "interventions": self.interventions,
             "lost": int(sum(lost.values())),
             "lost_per_topic": lost,
             "bag": str(self.dir / "bag"),
@@ -421,7 +463,37 @@ def parse_args(argv: list[str] | None) -> RunOptions:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument(
+        "--kill",
+        metavar="NODE@T",
+        default=None,
+        help=f"SIGKILL node NODE ({', '.join(KILLABLE)}) at T s of run time "
+        "(simulated in lock-step)",
+    )
+    parser.add_argument(
+        "--restart-after",
+        metavar="S",
+        type=float,
+        default=None,
+        help="start the killed node again S s of run time after the kill",
+    )
     a = parser.parse_args(argv)
+    kill_node, kill_at = None, None
+    if a.kill is not None:
+        name, _, at = a.kill.partition("@")
+        if name not in KILLABLE:
+            parser.error(
+                f"--kill {a.kill}: '{name}' cannot be killed; one of: {', '.join(KILLABLE)}"
+            )
+        try:
+            kill_at = float(at)
+        except ValueError:
+            parser.error(f"--kill {a.kill}: T must be a number of seconds, e.g. {name}@1.5")
+        if not kill_at >= 0.0:
+            parser.error(f"--kill {a.kill}: T must not be negative")
+        kill_node = name
+    if a.restart_after is not None and (kill_node is None or not a.restart_after > 0.0):
+        parser.error("--restart-after needs --kill and a positive number of seconds")
     if a.duration is not None and a.duration <= 0:
         parser.error("--duration must be positive")
     if not 10.0 <= a.rate <= 5000.0:
@@ -436,6 +508,9 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         seed=a.seed,
         rate_hz=a.rate,
         quiet=a.quiet,
+        kill_node=kill_node,
+        kill_at_s=kill_at,
+        restart_after_s=a.restart_after,
     )
 
 

@@ -12,11 +12,14 @@ circle), and carries stamp t. Real-time: each state is answered at once with the
 setpoint and the latest estimates.
 
 Graceful degradation (oflc / adaptive): when the estimates for the state being answered
-have not arrived `estimate_timeout_s` of WALL time after the state and the setpoint were
-both there (lock-step; a steady-clock timer checks), or the latest estimates are older
-than `estimate_timeout_s` of message time (real time), that step is answered by the FLC
-on the measurement, and /diagnostics says "observer estimates stale: FLC on the
-measurement" (WARN) until estimates are in time again (back to OK).
+have not arrived `lockstep_estimate_wait_s` of WALL time after the state and the
+setpoint were both there (lock-step; a steady-clock timer checks), or the latest
+estimates are older than `estimate_timeout_s` of message time (real time), that step is
+answered by the FLC on the measurement, and /diagnostics says "observer estimates stale:
+FLC on the measurement" (WARN) until estimates are in time again (back to OK). In
+lock-step, an observer that has sent nothing since that fallback is taken as gone: the
+following states are answered by the FLC at once instead of after one wait each, until
+an estimate arrives again; the next state then waits for its estimates as before.
 
 Every command is accompanied by /ftc/gains (same stamp): position = the factor the PID
 gains are multiplied by (1 for flc and oflc, and on fallback steps), velocity (adaptive
@@ -220,6 +223,11 @@ class ControllerNode(GraphNode):
         self.waiting: tuple[int, float] | None = None
         self.wall_clock = time.monotonic  # seconds, steady; replaceable in tests
         self.answered_ns: int | None = None
+        # Lock-step: the newest stamp any estimate came for. After a fallback, an observer
+        # that has sent nothing since is taken as gone: the next states are answered at
+        # once by the FLC, not after another wall-clock wait each, until estimates come
+        # again (then the next state waits for its estimates as before).
+        self.estimate_seen_ns = -1
         self.estimates_stale = False
         self.last_stale: bool | None = None
         self.fallbacks = 0
@@ -321,6 +329,7 @@ class ControllerNode(GraphNode):
         setattr(self, latest, est)
         if not self.lockstep():
             return
+        self.estimate_seen_ns = max(self.estimate_seen_ns, t)
         if self.answered_ns is not None and t <= self.answered_ns:
             return  # too late: that stamp was answered without it
         buffer[t] = value
@@ -344,6 +353,10 @@ class ControllerNode(GraphNode):
         estimates = None
         if self.uses_estimates:
             if t not in self.actuator_estimates or t not in self.encoder_estimates:
+                silent = self.answered_ns is not None and self.estimate_seen_ns < self.answered_ns
+                if self.estimates_stale and silent:
+                    self.answer_stamp(t, None)
+                    return
                 if self.waiting is None or self.waiting[0] != t:
                     self.waiting = (t, self.wall_clock() + self.lockstep_wait_s)
                 return

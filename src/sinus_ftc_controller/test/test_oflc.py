@@ -497,6 +497,45 @@ def test_node_oflc_waits_for_the_estimates_then_falls_back_and_recovers(
     assert [m.header.stamp.nanosec for m in cap.commands] == [0, DT_NS, 2 * DT_NS]
 
 
+def test_node_lockstep_does_not_wait_again_for_an_observer_that_went_silent(
+    context: Any, nominal
+) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(context, controller="oflc")
+    twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
+    f_hat = np.array([0.0, 0.0, 0.0012, 0.0])
+    s_hat = np.array([0.0, 0.0, 0.02, 0.0])
+    q_d = HOME + np.array([0.0, 0.0, 0.01, 0.0])
+    cap.state(0)
+    cap.setpoint(0, q_d)
+    cap.estimates(0, f_hat, s_hat)
+    twin.step(HOME, ZERO, q_d, ZERO, ZERO, 0.0, actuator_fault=f_hat, encoder_fault=s_hat)
+    # step 1: the observer stops; answered by the FLC after the wall-clock wait
+    cap.state(1)
+    cap.setpoint(1, q_d)
+    cap.now += 0.06
+    cap.node.check_deadline()
+    assert len(cap.commands) == 2
+    twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT)
+    # steps 2-4: still silent, each answered at once (no wait, no deadline check)
+    for k in (2, 3, 4):
+        cap.state(k)
+        cap.setpoint(k, q_d)
+        assert len(cap.commands) == k + 1
+        assert_array_equal(effort(cap.commands[k]), twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT))
+        assert cap.estimates_status()[0] == 1
+    # the observer is back (its estimate of step 4 comes late): step 5 waits for its own
+    cap.estimates(4, f_hat, s_hat)
+    cap.state(5)
+    cap.setpoint(5, q_d)
+    assert len(cap.commands) == 5
+    cap.estimates(5, f_hat, s_hat)
+    assert len(cap.commands) == 6
+    want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT, actuator_fault=f_hat, encoder_fault=s_hat)
+    assert_array_equal(effort(cap.commands[5]), want)
+    assert cap.estimates_status() == (0, "observer estimates in use")
+    assert cap.node.fallbacks == 4
+
+
 def test_node_adaptive_publishes_its_gain_scale(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
     cap = Captured(context, controller="adaptive")
     twin = AdaptiveFuzzyOflc(default_flc_config(nominal.max_torque), nominal)

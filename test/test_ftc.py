@@ -1,0 +1,132 @@
+"""Fault-tolerant control through the real graph, judged from the bag: the adaptive
+observer-based controller loses its observer mid-run (SIGKILL), falls back to the FLC and
+says so, and takes the estimates back from a restarted observer."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import SEED, finished_run, run_scenario
+from sinus_bringup.bag_io import read_messages
+from sinus_bringup.summary import paired
+
+from sinus_robot_sim import graph
+
+KILL_S = 1.5
+RESTART_AFTER_S = 0.5
+DURATION_S = 4.0
+STALE = "observer estimates stale: FLC on the measurement"
+
+
+def stamp(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+@pytest.fixture(scope="session")
+def killed_observer_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    out = tmp_path_factory.mktemp("ftc") / "actuator_adaptive_killed"
+    summary = finished_run(
+        out,
+        *("--scenario", "actuator", "--controller", "adaptive", "--seed", str(SEED)),
+        *("--duration", str(DURATION_S), "--kill", f"diagnosis@{KILL_S}"),
+        *("--restart-after", str(RESTART_AFTER_S)),
+    )
+    return out, summary
+
+
+@pytest.fixture(scope="session")
+def recording(killed_observer_run: tuple[Path, dict[str, Any]]) -> dict[str, Any]:
+    bag = killed_observer_run[0] / "bag"
+    levels: list[tuple[int, int, str]] = []
+    gains: dict[int, np.ndarray] = {}
+    tip: dict[int, np.ndarray] = {}
+    tip_set: dict[int, np.ndarray] = {}
+    topics = [
+        graph.DIAGNOSTICS.name,
+        graph.FTC_GAINS.name,
+        graph.PLANT_MEASURED_CP.name,
+        graph.MASTER_SETPOINT_CP.name,
+    ]
+    for topic, _t, msg in read_messages(bag, topics=topics):
+        if topic == graph.DIAGNOSTICS.name:
+            for status in msg.status:
+                if status.name == "controller: estimates":
+                    levels.append((stamp(msg), int(status.level), status.message))
+        elif topic == graph.FTC_GAINS.name:
+            gains[stamp(msg)] = np.asarray(msg.position)
+        else:
+            p = msg.pose.position
+            target = tip if topic == graph.PLANT_MEASURED_CP.name else tip_set
+            target[stamp(msg)] = np.array([p.x, p.y, p.z])
+    actual, wanted = paired(tip, tip_set)
+    times = np.array(sorted(tip)) * 1e-9
+    return {
+        "levels": sorted(levels),
+        "gains": gains,
+        "tip_t": times[: len(actual)],
+        "tip_error_mm": 1e3 * np.linalg.norm(actual - wanted, axis=1),
+    }
+
+
+def test_the_observer_was_killed_and_restarted_and_nothing_was_lost(
+    killed_observer_run: tuple[Path, dict[str, Any]],
+) -> None:
+    summary = killed_observer_run[1]
+    actions = [(i["node"], i["action"]) for i in summary["interventions"]]
+    assert actions == [("diagnosis", "SIGKILL"), ("diagnosis", "restart")]
+    assert summary["interventions"][0]["at_s"] == pytest.approx(KILL_S, abs=0.05)
+    assert summary["lost"] == 0
+    assert summary["steps"] == round(DURATION_S * summary["rate_hz"])
+
+
+def test_controller_warns_from_the_kill_and_is_ok_again_after_the_restart(
+    killed_observer_run: tuple[Path, dict[str, Any]], recording: dict[str, Any]
+) -> None:
+    restart_s = killed_observer_run[1]["interventions"][1]["at_s"]
+    levels = recording["levels"]
+    first_warn = next(t for t, level, _ in levels if level == 1) * 1e-9
+    assert KILL_S <= first_warn <= KILL_S + 0.05
+    assert all(level == 0 for t, level, _ in levels if t * 1e-9 < KILL_S)
+    assert all(msg == STALE for _, level, msg in levels if level == 1)
+    back = [t * 1e-9 for t, level, _ in levels if level == 0 and t * 1e-9 > first_warn]
+    assert back, "the controller never took the estimates back"
+    assert back[0] > restart_s
+    assert levels[-1][1] == 0
+
+
+def test_fallback_steps_run_the_flc_gains_and_adaptive_steps_their_own(
+    recording: dict[str, Any],
+) -> None:
+    levels = recording["levels"]
+    first_warn = next(t for t, level, _ in levels if level == 1)
+    back = next(t for t, level, _ in levels if level == 0 and t > first_warn)
+    gains = recording["gains"]
+    fallback = [g for t, g in gains.items() if first_warn <= t < back]
+    assert fallback and all(np.all(g == 1.0) for g in fallback)
+    adaptive = [g for t, g in gains.items() if t < first_warn or t > back]
+    assert any(np.any(g != 1.0) for g in adaptive)
+
+
+def test_tip_error_stays_bounded_without_the_observer_and_recovers_with_it(
+    recording: dict[str, Any],
+) -> None:
+    t, err = recording["tip_t"], recording["tip_error_mm"]
+    levels = recording["levels"]
+    back_s = next(t for t, level, _ in levels if level == 0 and t * 1e-9 > KILL_S) * 1e-9
+    # Without estimates the FLC carries the actuator bias (measured: 7.6 mm at most).
+    assert err.max() < 10.0
+    assert err[(t > KILL_S) & (t < back_s)].max() > 1.0  # the fallback is really the FLC
+    # Back on the estimates it comes home (measured: < 0.1 mm from 0.5 s after).
+    late = err[t > back_s + 0.6]
+    assert late.size > 0 and late.mean() < 0.5
+
+
+def test_only_the_observer_can_be_killed(tmp_path: Path) -> None:
+    result = run_scenario(tmp_path / "run", "--scenario", "normal", "--kill", "plant@1")
+    assert result.returncode == 2
+    assert "'plant' cannot be killed" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "run").exists()
