@@ -82,7 +82,7 @@ class GraphNode(Node):
         self._publishers_to_flush.append(publisher)
         return publish
 
-    def flush(self, timeout_s: float = 5.0) -> None:
+    def flush(self, timeout_s: float = 1.5) -> None:
         """Wait until every reliable subscriber acknowledged what this node published, at
         most `timeout_s` in all (a subscriber that has already gone never acknowledges)."""
         deadline = time.monotonic() + timeout_s
@@ -103,27 +103,38 @@ class GraphNode(Node):
             return
         path = Path(directory) / f"{self.get_name()}.json"
         tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(
-            json.dumps(
-                {
-                    "node": self.get_name(),
-                    "published": dict(self.published),
-                    "dropped": dict(self.dropped),
-                },
-                indent=2,
-                sort_keys=True,
-            )
+        text = json.dumps(
+            {
+                "node": self.get_name(),
+                "published": dict(self.published),
+                "dropped": dict(self.dropped),
+            },
+            indent=2,
+            sort_keys=True,
         )
-        os.replace(tmp, path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        except OSError as exc:
+            # At exit: say so in one line; the node's work is done either way.
+            print(f"error: parameter stats_dir: cannot write {path}: {exc}", flush=True)
 
 
 _STOP = threading.Event()
+_SPINNING = threading.Event()
+#: Logged once a node is built and spinning (tests and tools wait for it).
+UP_MESSAGE = "up: spinning until SIGINT or SIGTERM"
 
 
 def _request_stop(_signum: int, _frame: object) -> None:
-    # Only a flag: an exception raised from a signal handler can land inside rclpy's
-    # native code (taking a message) and come out as an unrelated RuntimeError.
+    # While spinning, only a flag: an exception raised from a signal handler can land
+    # inside rclpy's native code (taking a message) and come out as an unrelated
+    # RuntimeError. While the node is still being built (loading models, solving for
+    # gains: seconds on a loaded machine), stop at once.
     _STOP.set()
+    if not _SPINNING.is_set():
+        raise KeyboardInterrupt
 
 
 def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
@@ -132,17 +143,20 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
     rclpy's own signal handler would shut the context down at once, and a publisher of a
     shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM only
     set a flag the spin loop checks between callbacks (within 0.1 s), and every publisher
-    first waits (up to 5 s) until its reliable subscribers (the recorder among them)
-    acknowledged what it sent.
+    first waits (up to 1.5 s in all) until its reliable subscribers (the recorder among
+    them) acknowledged what it sent: a node exits within 2 s of the signal.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
-    signal.signal(signal.SIGINT, _request_stop)
-    signal.signal(signal.SIGTERM, _request_stop)
+    _SPINNING.clear()
     node: GraphNode | None = None
     code = 0
     try:
+        signal.signal(signal.SIGINT, _request_stop)
+        signal.signal(signal.SIGTERM, _request_stop)
         node = node_factory()
+        _SPINNING.set()
+        node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
