@@ -23,6 +23,7 @@ from typing import Any
 import yaml
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_robot_sim.joints import JOINT_NAMES
+from sinus_robot_sim.yaml_errors import describe
 
 from sinus_bringup import scenario_files
 from sinus_bringup.fdi_score import JointEvents, load_recording, score
@@ -87,6 +88,7 @@ class RunOptions:
     seed: int = 0
     rate_hz: float = 500.0
     quiet: bool = False
+    params_file: Path | None = None  # per-node parameter overrides (YAML)
     kill_node: str | None = None  # SIGKILL this node at kill_at_s of run time
     kill_at_s: float | None = None
     restart_after_s: float | None = None  # and start it again this much later
@@ -123,6 +125,64 @@ def node_parameters(
     }
 
 
+def _is_parameter_value(value: Any) -> bool:
+    scalar = (bool, int, float, str)
+    if isinstance(value, scalar):
+        return True
+    if isinstance(value, list) and value:
+        kinds = {type(v) for v in value}
+        return (len(kinds) == 1 and isinstance(value[0], scalar)) or kinds <= {int, float}
+    return False
+
+
+def load_parameter_overrides(
+    path: Path, managed: dict[str, dict[str, Any]]
+) -> dict[str, dict[str, Any]]:
+    """`--params FILE`: {node: {parameter: value}} (a `ros__parameters` level is allowed),
+    checked here for what can be checked before anything starts: the node names, the
+    values' kinds, and that no parameter the orchestration sets itself (`managed`) is
+    given. Whether each node has the parameter, and its range, the node checks at start.
+    """
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise scenario_files.ScenarioError(f"{path}: cannot read: {exc.strerror}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise scenario_files.ScenarioError(f"{path}: not valid YAML: {describe(exc)}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise scenario_files.ScenarioError(f"{path}: must map node names to their parameters")
+    names = [name for name, _, _ in NODES]
+    out: dict[str, dict[str, Any]] = {}
+    for node, values in data.items():
+        if node not in names:
+            raise scenario_files.ScenarioError(
+                f"{path}: {node}: not a node of the graph (nodes: {', '.join(names)})"
+            )
+        if isinstance(values, dict) and set(values) == {"ros__parameters"}:
+            values = values["ros__parameters"]
+        if not isinstance(values, dict):
+            raise scenario_files.ScenarioError(
+                f"{path}: {node}: must map parameter names to values"
+            )
+        for key, value in values.items():
+            if key in managed.get(node, {}):
+                raise scenario_files.ScenarioError(
+                    f"{path}: {node}.{key}: set by the orchestration (use its command-line "
+                    "option or the scenario file)"
+                )
+            if not _is_parameter_value(value):
+                raise scenario_files.ScenarioError(
+                    f"{path}: {node}.{key}: {value!r} is not a parameter value (a number, "
+                    "string, bool, or a non-empty list of one kind)"
+                )
+        out[str(node)] = dict(values)
+    return out
+
+
 def _read_json(path: Path) -> dict[str, Any]:
     try:
         return json.loads(path.read_text())  # type: ignore[no-any-return]
@@ -147,6 +207,13 @@ class Run:
         self._killed = False
         self._restarted = False
         self.steps = round(self.duration_s * opts.rate_hz)
+        # The parameters of every node; --params checked before anything is created.
+        self.params = node_parameters(opts, self.scenario, self.duration_s, self.dir)
+        if opts.params_file is not None:
+            overrides = load_parameter_overrides(opts.params_file, self.params)
+            for node, values in overrides.items():
+                self.params[node].update(values)
+        self.started = False  # the plant was told to start: from then on the run is kept
 
     def say(self, text: str) -> None:
         if not self.opts.quiet:
@@ -163,7 +230,7 @@ class Run:
     def execute(self) -> dict[str, Any]:
         opts = self.opts
         self.prepare_dir()
-        params = node_parameters(opts, self.scenario, self.duration_s, self.dir)
+        params = self.params
         params_file = self.dir / "params.yaml"
         params_file.write_text(
             yaml.safe_dump(
@@ -196,6 +263,7 @@ class Run:
                 with _Orchestrator(env, lockstep=opts.mode == "lockstep") as orchestrator:
                     self.wait_connected(orchestrator)
                     self.graph_snapshot = orchestrator.snapshot()
+                    self.started = True
                     if opts.mode == "lockstep":
                         orchestrator.call_start(graph.PLANT_START_SERVICE)
                         self.wait_lockstep_done()
@@ -213,11 +281,17 @@ class Run:
     def check_alive(self) -> None:
         for proc in self.processes:
             code = proc.poll()
-            if code is not None:
-                raise OrchestrationError(
-                    f"node '{proc.name}' exited early with code {code}; its log "
-                    f"({proc.log_path}) ends:\n{proc.log_tail()}"
-                )
+            if code is None:
+                continue
+            tail = proc.log_tail()
+            errors = [line for line in tail.splitlines() if line.startswith("error: ")]
+            if not self.started and errors:
+                # A node that refused its configuration (one line, naming what is wrong).
+                raise OrchestrationError(f"node '{proc.name}' did not start: {errors[-1][7:]}")
+            raise OrchestrationError(
+                f"node '{proc.name}' exited early with code {code}; its log "
+                f"({proc.log_path}) ends:\n{tail}"
+            )
 
     def intervene(self, t_s: float) -> None:
         """--kill and --restart-after, at run time t_s (simulated in lock-step)."""
@@ -464,6 +538,13 @@ def parse_args(argv: list[str] | None) -> RunOptions:
     parser.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="YAML of per-node parameter overrides, {node: {parameter: value}}",
+    )
+    parser.add_argument(
         "--kill",
         metavar="NODE@T",
         default=None,
@@ -508,6 +589,7 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         seed=a.seed,
         rate_hz=a.rate,
         quiet=a.quiet,
+        params_file=a.params,
         kill_node=kill_node,
         kill_at_s=kill_at,
         restart_after_s=a.restart_after,
@@ -516,6 +598,12 @@ def parse_args(argv: list[str] | None) -> RunOptions:
 
 def run_scenario(opts: RunOptions) -> dict[str, Any]:
     return Run(opts).execute()
+
+
+def _discard(run: Run | None, out: Path, created: bool) -> None:
+    """A run that never started leaves no directory behind (it would hold no data)."""
+    if created and (run is None or not run.started) and out.exists():
+        shutil.rmtree(out, ignore_errors=True)
 
 
 def _terminate(_signum: int, _frame: object) -> None:
@@ -528,18 +616,21 @@ def main(argv: list[str] | None = None) -> int:
     # SIGTERM (a benchmark or CI stopping us) takes the same path as Ctrl-C, so the
     # processes of the run are stopped and none is left behind in the run's domain.
     signal.signal(signal.SIGTERM, _terminate)
+    run: Run | None = None
     try:
-        summary = run_scenario(opts)
+        run = Run(opts)
+        summary = run.execute()
     except scenario_files.ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        if created and opts.out.exists():
-            shutil.rmtree(opts.out)
+        _discard(run, opts.out, created)
         return 2
     except OrchestrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        _discard(run, opts.out, created)
+        return 2 if run is not None and not run.started else 1
     except KeyboardInterrupt:
         print("interrupted; the processes were stopped", file=sys.stderr)
+        _discard(run, opts.out, created)
         return 130
     tip = summary["tip_error_mm"]
     print(

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import yaml
 from sinus_robot_sim.faults import FaultScenarioError, FaultSpec, parse_faults
+from sinus_robot_sim.yaml_errors import describe
 
 TRAJECTORIES = ("sinus_access", "multisine", "steps", "hold")
 
@@ -64,7 +65,7 @@ def load(name_or_path: str) -> Scenario:
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
+        raise ScenarioError(f"{path}: not valid YAML: {describe(exc)}") from exc
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: expected a mapping of fields at the top level")
     known = {"description", "trajectory", "duration_s", "faults", "dither_nm"}

@@ -57,6 +57,7 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
+from sinus_robot_sim.yaml_errors import describe
 
 from sinus_fdi_observer.fuzzy import (
     TABLE3_CHANGE_UNIVERSE,
@@ -885,7 +886,7 @@ def load_model(path: str | os.PathLike[str] | None = None) -> IdentifiedModel:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ModelError(source, "<yaml>", f"not valid YAML: {exc}") from exc
+        raise ModelError(source, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
     return model_from_mapping(data, source)
 
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import yaml
 from sinus_robot_sim.joints import N_JOINTS
+from sinus_robot_sim.yaml_errors import describe
 
 from sinus_fdi_observer.diagnosis import DiagnosisConfig, ThresholdShape
 from sinus_fdi_observer.observers import OBSERVERS, ObserverGains
@@ -104,7 +105,7 @@ def read_settings(path: str | os.PathLike[str]) -> dict[str, Any]:
     except OSError as exc:
         raise SettingsError(f"{path}: cannot read: {exc.strerror}") from exc
     except yaml.YAMLError as exc:
-        raise SettingsError(f"{path}: not valid YAML: {exc}") from exc
+        raise SettingsError(f"{path}: not valid YAML: {describe(exc)}") from exc
     if not isinstance(data, dict):
         raise SettingsError(f"{path}: expected a mapping at the top level")
     return data

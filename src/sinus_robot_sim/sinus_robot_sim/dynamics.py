@@ -61,6 +61,7 @@ import numpy.typing as npt
 import yaml
 
 from sinus_robot_sim.joints import N_JOINTS, ConfigError, JointLimits
+from sinus_robot_sim.yaml_errors import describe
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -325,7 +326,7 @@ def load_plant_params(path: str | os.PathLike[str]) -> PlantParams:
         try:
             values = yaml.safe_load(stream)
         except yaml.YAMLError as exc:
-            raise ConfigError(path, "<yaml>", f"not valid YAML: {exc}") from exc
+            raise ConfigError(path, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
     return plant_params_from_mapping(values if values is not None else {}, path)
 
 

@@ -66,6 +66,7 @@ import numpy.typing as npt
 import yaml
 
 from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
+from sinus_robot_sim.yaml_errors import describe
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -370,7 +371,7 @@ def load_scenario_faults(path: str | os.PathLike[str]) -> tuple[FaultSpec, ...]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise FaultScenarioError(src, "<yaml>", f"not valid YAML: {exc}") from exc
+        raise FaultScenarioError(src, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
     if data is None:
         return ()
     if not isinstance(data, Mapping):

@@ -20,6 +20,7 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -67,7 +68,31 @@ class GraphNode(Node):
                 descriptor.floating_point_range = [
                     FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
                 ]
-        return self.declare_parameter(name, default, descriptor).value
+        try:
+            return self.declare_parameter(name, default, descriptor).value
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            given = self._given_value(name)
+            raise StartupError(
+                f"parameter {name} of node {self.get_name()}: {given!r} rejected "
+                f"({_reason(exc, default, low, high)})"
+            ) from exc
+
+    def _given_value(self, name: str) -> Any:
+        override = getattr(self, "_parameter_overrides", {}).get(name)
+        return None if override is None else override.value
+
+    def check_overrides(self) -> None:
+        """After the node declared its parameters: a parameter given to it (parameters
+        file or -p) that it does not have is a mistake (a typo would otherwise be
+        ignored silently and the run made with the default)."""
+        given = set(getattr(self, "_parameter_overrides", {}))
+        unknown = sorted(given - set(self._parameters))
+        if unknown:
+            known = ", ".join(sorted(self._parameters))
+            raise StartupError(
+                f"node {self.get_name()} has no parameter {', '.join(unknown)} "
+                f"(its parameters: {known})"
+            )
 
     def counted_publisher(self, topic: Topic, msg_cls: type) -> Callable[[Any], None]:
         """A publish function for `topic` that counts each message sent."""
@@ -155,6 +180,7 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
         signal.signal(signal.SIGINT, _request_stop)
         signal.signal(signal.SIGTERM, _request_stop)
         node = node_factory()
+        node.check_overrides()
         _SPINNING.set()
         node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
@@ -173,6 +199,14 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _reason(exc: Exception, default: Any, low: float | None, high: float | None) -> str:
+    if isinstance(exc, InvalidParameterTypeException):
+        return f"expected a {type(default).__name__}"
+    if low is not None and high is not None:
+        return f"expected {low:g} .. {high:g}"
+    return str(exc)
 
 
 class StartupError(RuntimeError):
