@@ -32,6 +32,7 @@ from sinus_bringup.processes import (
     OrchestrationError,
     executable,
     isolated_domain,
+    network_namespace,
     ros_environment,
     wait_until,
 )
@@ -89,6 +90,7 @@ class RunOptions:
     rate_hz: float = 500.0
     quiet: bool = False
     params_file: Path | None = None  # per-node parameter overrides (YAML)
+    master_netns: str | None = None  # run the master console in this network namespace
     kill_node: str | None = None  # SIGKILL this node at kill_at_s of run time
     kill_at_s: float | None = None
     restart_after_s: float | None = None  # and start it again this much later
@@ -214,6 +216,7 @@ class Run:
             for node, values in overrides.items():
                 self.params[node].update(values)
         self.started = False  # the plant was told to start: from then on the run is kept
+        self.namespaces: dict[str, str] = {}  # node -> its network namespace
 
     def say(self, text: str) -> None:
         if not self.opts.quiet:
@@ -240,7 +243,8 @@ class Run:
         )
         wall_start = time.monotonic()
         with isolated_domain() as domain:
-            env = self.env = ros_environment(domain)
+            discovery = "LOCALHOST" if opts.master_netns is None else "SUBNET"
+            env = self.env = ros_environment(domain, discovery=discovery)
             self.say(
                 f"[scenario] {self.scenario.name} / {opts.controller} / {opts.mode}, "
                 f"{self.duration_s:g} s at {opts.rate_hz:g} Hz, seed {opts.seed}, "
@@ -256,6 +260,8 @@ class Run:
                         "--params-file",
                         str(params_file),
                     ]
+                    if name == "master" and opts.master_netns is not None:
+                        command = ["ip", "netns", "exec", opts.master_netns, *command]
                     self.commands[name] = command
                     proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", env)
                     proc.start()
@@ -263,6 +269,11 @@ class Run:
                 with _Orchestrator(env, lockstep=opts.mode == "lockstep") as orchestrator:
                     self.wait_connected(orchestrator)
                     self.graph_snapshot = orchestrator.snapshot()
+                    self.namespaces = {
+                        p.name: network_namespace(p.process.pid)
+                        for p in self.processes
+                        if p.process is not None
+                    }
                     self.started = True
                     if opts.mode == "lockstep":
                         orchestrator.call_start(graph.PLANT_START_SERVICE)
@@ -424,6 +435,7 @@ class Run:
             "graph": self.graph_snapshot,
             "published": published,
             "interventions": self.interventions,
+            "network_namespaces": self.namespaces,
             "lost": int(sum(lost.values())),
             "lost_per_topic": lost,
             "bag": str(self.dir / "bag"),
@@ -545,6 +557,13 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         help="YAML of per-node parameter overrides, {node: {parameter: value}}",
     )
     parser.add_argument(
+        "--master-netns",
+        metavar="NS",
+        default=None,
+        help="run the master console in network namespace NS (ip netns), the rest here; "
+        "DDS then discovers over the subnet (see processes.two_hosts)",
+    )
+    parser.add_argument(
         "--kill",
         metavar="NODE@T",
         default=None,
@@ -590,6 +609,7 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         rate_hz=a.rate,
         quiet=a.quiet,
         params_file=a.params,
+        master_netns=a.master_netns,
         kill_node=kill_node,
         kill_at_s=kill_at,
         restart_after_s=a.restart_after,
