@@ -127,6 +127,38 @@ def node_parameters(
     }
 
 
+def _default_files() -> dict[tuple[str, str], Path]:
+    """(node, parameter) -> the file that node reads when the parameter is empty."""
+    from sinus_fdi_observer.model import default_model_path
+    from sinus_fdi_observer.settings import default_settings_path
+    from sinus_robot_sim.plant_node import default_plant_file
+
+    plant = Path(default_plant_file())
+    return {
+        ("plant", "params_file"): plant,
+        ("diagnosis", "model_file"): default_model_path(),
+        ("diagnosis", "settings_file"): default_settings_path(),
+        ("diagnosis", "params_file"): plant,
+        ("controller", "params_file"): plant,
+        ("bridge", "scenario_file"): Path(),  # set by node_parameters
+    }
+
+
+def snapshot_config_files(params: dict[str, dict[str, Any]], run_dir: Path) -> None:
+    """Copy every configuration file the nodes read into RUN_DIR/config/ and point the
+    parameters at the copies, so the run directory alone says how the run was made (and
+    `reanalyze` reproduces it after the installed files were recalibrated)."""
+    target = run_dir / "config"
+    target.mkdir(parents=True, exist_ok=True)
+    for (node, param), default in _default_files().items():
+        source = Path(str(params[node].get(param) or default))
+        if not source.is_file():
+            continue  # the node says what is wrong with it when it starts
+        copy = target / f"{node}.{param}.yaml"
+        shutil.copyfile(source, copy)
+        params[node][param] = str(copy)
+
+
 def _is_parameter_value(value: Any) -> bool:
     scalar = (bool, int, float, str)
     if isinstance(value, scalar):
@@ -234,6 +266,7 @@ class Run:
         opts = self.opts
         self.prepare_dir()
         params = self.params
+        snapshot_config_files(params, self.dir)
         params_file = self.dir / "params.yaml"
         params_file.write_text(
             yaml.safe_dump(
