@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/foxglove", glob("config/foxglove/*.json")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -24,6 +25,9 @@ setup(
             "recorder = sinus_bringup.recorder:main",
             "scenario = sinus_bringup.scenario:main",
             "demo = sinus_bringup.demo:main",
+            "reanalyze = sinus_bringup.reanalyze:main",
+            "report = sinus_bringup.report:main",
+            "play = sinus_bringup.play:main",
         ],
     },
 )

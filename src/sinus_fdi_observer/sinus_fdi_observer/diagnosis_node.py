@@ -13,6 +13,7 @@ time and at once when a status changes.
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from sinus_robot_sim.conversions import (
     MessageError,
@@ -107,10 +108,27 @@ class DiagnosisNode(GraphNode):
         self.pub_thresholds = self.counted_publisher(graph.FDI_THRESHOLDS, JointState)
         self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
         self.create_subscription(
-            JointState, graph.MEASURED_JS.name, self.on_measured, graph.MEASURED_JS.qos
+            JointState, graph.MEASURED_JS.name, self.on_measured, self._input_qos(graph.MEASURED_JS)
         )
         self.create_subscription(
-            JointState, graph.SERVO_JF.name, self.on_command, graph.SERVO_JF.qos
+            JointState, graph.SERVO_JF.name, self.on_command, self._input_qos(graph.SERVO_JF)
+        )
+
+    def _input_qos(self, topic: graph.Topic) -> QoSProfile:
+        """The graph's QoS, but in lock-step keeping every sample until it is taken.
+
+        In lock-step each measurement waits for the command stamped at the one before, so
+        one sample lost is every later step stalled. A KEEP_LAST reader drops its oldest
+        samples once the node falls `depth` behind, as it does when a bag is played
+        faster than it steps (play --rate 3); KEEP_ALL keeps them until taken (Fast DDS:
+        up to 5000 a topic, then it stops acknowledging and the player waits for it).
+        """
+        if not self.lockstep():
+            return topic.qos
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_ALL,
+            reliability=topic.qos.reliability,
+            durability=topic.qos.durability,
         )
 
     def on_command(self, msg: JointState) -> None:
