@@ -1,6 +1,8 @@
 """`make demo`: the sinus-access manoeuvre under classical FLC, in lock-step, recorded.
 
-Prints a short table of the run and the bag's path.
+Prints a short table of the run and the bag's path, then writes the run's report
+(`sinus_bringup.report`: the paper-style figures and RUN_DIR/report/index.html) and
+says where its index is.
 """
 
 from __future__ import annotations
@@ -12,7 +14,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
+from sinus_bringup.bag_io import BagError
 from sinus_bringup.processes import OrchestrationError
+from sinus_bringup.reanalyze import error_line
+from sinus_bringup.report import build_report
 from sinus_bringup.scenario import RunOptions, run_scenario
 
 
@@ -58,6 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     print("\nsinus-access manoeuvre, classical feedback-linearization control (eq. 33)")
     print(table(summary))
     print(f"\nsummary: {out / 'summary.json'}")
+    print("writing the run's report (figures in the paper's style) ...", flush=True)
+    try:
+        index = build_report([out], out / "report", say=lambda _text: None)
+    except (BagError, OSError, ValueError, yaml.YAMLError) as exc:
+        print(f"error: the run's report: {error_line(exc)}", file=sys.stderr)
+        return 1
+    print(f"report: {index} (open it in a browser)")
     return 0
 
 
