@@ -299,7 +299,11 @@ class Run:
                     proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", env)
                     proc.start()
                     self.processes.append(proc)
-                with _Orchestrator(env, lockstep=opts.mode == "lockstep") as orchestrator:
+                with _Orchestrator(
+                    env,
+                    lockstep=opts.mode == "lockstep",
+                    observer_based=opts.controller in ("oflc", "adaptive"),
+                ) as orchestrator:
                     self.wait_connected(orchestrator)
                     self.graph_snapshot = orchestrator.snapshot()
                     self.namespaces = {
@@ -483,12 +487,20 @@ class Run:
 class _Orchestrator:
     """The run's own rclpy node: reads the graph and calls the plant's start service."""
 
-    def __init__(self, env: dict[str, str], *, lockstep: bool) -> None:
+    def __init__(
+        self, env: dict[str, str], *, lockstep: bool, observer_based: bool = False
+    ) -> None:
         import os
 
         self.expected = dict(EXPECTED_GRAPH)
         if not lockstep:
             del self.expected[graph.CLOCK.name]  # real time runs on the system clock
+        if observer_based:
+            # oflc / adaptive read the estimates: the controller must be matched to them
+            # (besides the recorder) before step 0, or it answers step 0 without them.
+            for topic in (graph.FDI_STATE_ESTIMATE.name, graph.FDI_SENSOR_FAULT_ESTIMATE.name):
+                publishers, subscribers = self.expected[topic]
+                self.expected[topic] = (publishers, max(subscribers, 2))
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
         import rclpy
         from rclpy.context import Context
