@@ -60,7 +60,7 @@ def test_a_bad_model_file_is_named_and_leaves_no_run(tmp_path: Path) -> None:
     result = run_scenario(out, "--scenario", "normal", "--duration", "0.2", "--params", str(params))
     assert result.returncode == 2
     line = _one_error_line(result.stderr)
-    assert "node 'diagnosis' did not start" in line and str(model) in line
+    assert line.startswith(f"error: diagnosis.model_file: {model}: ")
     assert not out.exists()
 
 

@@ -157,6 +157,6 @@ def test_existing_run_directory_is_not_overwritten(tmp_path: Path) -> None:
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"keep": True}))
     result = run_scenario(out, "--scenario", "normal", "--duration", "1")
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert "not empty" in result.stderr
     assert json.loads((out / "summary.json").read_text()) == {"keep": True}

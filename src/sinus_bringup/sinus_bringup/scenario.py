@@ -144,6 +144,30 @@ def _default_files() -> dict[tuple[str, str], Path]:
     }
 
 
+def check_config_files(params: dict[str, dict[str, Any]]) -> None:
+    """Load every configuration file the nodes will read, before anything starts, so a
+    malformed one is reported naming the file the user gave (ScenarioError)."""
+    from sinus_fdi_observer.model import load_model
+    from sinus_fdi_observer.settings import diagnosis_config
+    from sinus_robot_sim.dynamics import load_plant_params
+
+    observer = str(params["diagnosis"].get("observer", "ts_rflo"))
+    for (node, param), default in _default_files().items():
+        if param == "scenario_file":
+            continue  # loaded (and checked) with the scenario
+        path = Path(str(params[node].get(param) or default))
+        try:
+            if param == "model_file":
+                if observer != "gmo":
+                    load_model(path)
+            elif param == "settings_file":
+                diagnosis_config(path, observer)
+            else:
+                load_plant_params(path)
+        except (ValueError, OSError) as exc:
+            raise scenario_files.ScenarioError(f"{node}.{param}: {exc}") from exc
+
+
 def snapshot_config_files(params: dict[str, dict[str, Any]], run_dir: Path) -> None:
     """Copy every configuration file the nodes read into RUN_DIR/config/ and point the
     parameters at the copies, so the run directory alone says how the run was made (and
@@ -247,6 +271,7 @@ class Run:
             overrides = load_parameter_overrides(opts.params_file, self.params)
             for node, values in overrides.items():
                 self.params[node].update(values)
+        check_config_files(self.params)
         self.started = False  # the plant was told to start: from then on the run is kept
         self.namespaces: dict[str, str] = {}  # node -> its network namespace
 
