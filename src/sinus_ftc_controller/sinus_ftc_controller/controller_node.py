@@ -49,7 +49,15 @@ from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
 from sinus_robot_sim.plant_node import default_plant_file
 
-from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
+from sinus_ftc_controller.controller_core import (
+    CONTROLLERS,
+    DEFAULT_DITHER_HOLD_STEPS,
+    FUZZY_INPUTS,
+    OBSERVER_BASED,
+    ControlLaw,
+    ControllerCore,
+    build_law,
+)
 from sinus_ftc_controller.oflc import (
     DEFAULT_CHANGE_FULL_SCALE,
     DEFAULT_ERROR_FULL_SCALE,
@@ -57,18 +65,10 @@ from sinus_ftc_controller.oflc import (
     DEFAULT_KD,
     DEFAULT_KI,
     DEFAULT_KP,
-    AdaptiveConfig,
     AdaptiveFuzzyOflc,
-    ObserverBasedFlc,
 )
 from sinus_robot_sim import graph
 
-CONTROLLERS = ("flc", "oflc", "adaptive")
-#: Laws that use the observer's estimates.
-OBSERVER_BASED = ("oflc", "adaptive")
-#: Table 4 input conventions (oflc.AdaptiveConfig): symmetric, or signed with the
-#: paper's e = measured - desired, or signed with the FLC's e = desired - measured.
-FUZZY_INPUTS = {"symmetric": (True, -1.0), "paper": (False, -1.0), "tracking": (False, 1.0)}
 STALE_MESSAGE = "observer estimates stale: FLC on the measurement"
 
 
@@ -152,36 +152,21 @@ class ControllerNode(GraphNode):
         )
         try:
             nominal = load_plant_params(params_file or default_plant_file())
-            config = FlcConfig(
-                kp=np.asarray(kp),
-                kd=np.asarray(kd),
-                ki=np.asarray(ki),
-                torque_limit=np.asarray(nominal.max_torque),
-                integral_limit=np.asarray(integral_limit),
-            )
-            if fuzzy_inputs not in FUZZY_INPUTS:
-                raise ValueError(
-                    f"parameter fuzzy_inputs: '{fuzzy_inputs}' is not one of "
-                    f"{', '.join(FUZZY_INPUTS)}"
-                )
-            symmetric, error_sign = FUZZY_INPUTS[fuzzy_inputs]
-            adaptive = AdaptiveConfig(
-                error_full_scale=np.asarray(error_full_scale, dtype=float),
-                change_full_scale=np.asarray(change_full_scale, dtype=float),
-                error_sign=error_sign,
-                symmetric=symmetric,
-                alpha_reference=None if alpha_reference == 0.0 else float(alpha_reference),
-                smoothing_s=float(alpha_smoothing_s),
+            self.law: ControlLaw = build_law(
+                self.kind,
+                nominal,
+                kp=kp,
+                kd=kd,
+                ki=ki,
+                integral_limit=integral_limit,
+                fuzzy_inputs=fuzzy_inputs,
+                error_full_scale=error_full_scale,
+                change_full_scale=change_full_scale,
+                alpha_reference=alpha_reference,
+                alpha_smoothing_s=alpha_smoothing_s,
             )
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
-        self.law: FeedbackLinearizationController | ObserverBasedFlc | AdaptiveFuzzyOflc
-        if self.kind == "flc":
-            self.law = FeedbackLinearizationController(config, nominal)
-        elif self.kind == "oflc":
-            self.law = ObserverBasedFlc(config, nominal)
-        else:
-            self.law = AdaptiveFuzzyOflc(config, nominal, adaptive)
         self.uses_estimates = self.kind in OBSERVER_BASED
         # Identification runs: a pseudo-random binary torque dither, independent of the
         # feedback, so the recorded torques excite the plant's fast (inertial) dynamics.
@@ -191,25 +176,26 @@ class ControllerNode(GraphNode):
             "PRBS torque dither amplitude per joint added to the command [N*m] (0: none).",
         )
         seed = self.declare("seed", 0, "Seed of the dither sequence.", low=0, high=2**31 - 1)
-        self.dither_hold = self.declare(
+        dither_hold = self.declare(
             "dither_hold_steps",
-            5,
+            DEFAULT_DITHER_HOLD_STEPS,
             "Commands each dither level is held for (longer holds move the joint further "
             "than the encoder noise within the controller's bandwidth).",
             low=1,
             high=1000,
         )
-        self.dither_signs = np.ones(N_JOINTS)
         if len(dither) != N_JOINTS or any(float(d) < 0.0 for d in dither):
             raise StartupError("parameter dither_nm: expected four non-negative torques")
-        self.dither = np.asarray(dither, dtype=float)
-        self.dither_rng = np.random.default_rng([seed, 0xD17])
-        self.torque_limit = np.asarray(nominal.max_torque, dtype=float)
+        self.core = ControllerCore(
+            self.law,
+            nominal.max_torque,
+            dither_nm=dither,
+            seed=seed,
+            dither_hold_steps=dither_hold,
+        )
         self.states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.setpoints: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self.prev_setpoint: tuple[int, np.ndarray] | None = None
         self.latest_setpoint: tuple[int, np.ndarray, np.ndarray] | None = None
-        self.prev_state_ns: int | None = None
         self.commands = 0
         self.last_levels: tuple[int, ...] = ()
         # Observer estimates by stamp (lock-step) and the latest ones (real time):
@@ -231,7 +217,6 @@ class ControllerNode(GraphNode):
         self.estimates_stale = False
         self.last_stale: bool | None = None
         self.fallbacks = 0
-        self.gain_scale = np.ones(N_JOINTS)
 
         self.pub_command = self.counted_publisher(graph.SERVO_JF, JointState)
         self.pub_gains = self.counted_publisher(graph.FTC_GAINS, JointState)
@@ -398,51 +383,14 @@ class ControllerNode(GraphNode):
         qd_d: np.ndarray,
         estimates: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
-        # Desired acceleration from the setpoint's velocity (JointState has no such field).
-        qdd_d = np.zeros(N_JOINTS)
-        if self.prev_setpoint is not None and t > self.prev_setpoint[0]:
-            qdd_d = (qd_d - self.prev_setpoint[1]) / ((t - self.prev_setpoint[0]) * 1e-9)
-        self.prev_setpoint = (t, qd_d)
-        dt = 0.0 if self.prev_state_ns is None else (t - self.prev_state_ns) * 1e-9
-        self.prev_state_ns = t
-        alpha: np.ndarray | None = None
-        law = self.law
-        if isinstance(law, FeedbackLinearizationController):
-            tau = law.step(q, qd, q_d, qd_d, qdd_d, dt)
-        else:
+        if self.uses_estimates:
             self.estimates_stale = estimates is None
             if estimates is None:
                 self.fallbacks += 1
                 self.get_logger().warning(STALE_MESSAGE, throttle_duration_sec=1.0)
-            f_hat, s_hat = estimates if estimates is not None else (None, None)
-            if isinstance(law, AdaptiveFuzzyOflc):
-                # A fallback step is the FLC on the measurement: the base gains too.
-                forced = None if estimates is not None else np.full(N_JOINTS, law.reference)
-                tau = law.step(
-                    q,
-                    qd,
-                    q_d,
-                    qd_d,
-                    qdd_d,
-                    dt,
-                    actuator_fault=f_hat,
-                    encoder_fault=s_hat,
-                    alpha=forced,
-                )
-                self.gain_scale = law.gain_scale
-                alpha = law.alpha
-            else:
-                tau = law.step(
-                    q, qd, q_d, qd_d, qdd_d, dt, actuator_fault=f_hat, encoder_fault=s_hat
-                )
-        if np.any(self.dither > 0.0):
-            if self.commands % self.dither_hold == 0:
-                self.dither_signs = np.where(self.dither_rng.random(N_JOINTS) < 0.5, -1.0, 1.0)
-            tau = np.clip(
-                tau + self.dither_signs * self.dither, -self.torque_limit, self.torque_limit
-            )
+        tau = self.core.command(t, q, qd, q_d, qd_d, estimates)
         self.pub_command(joint_state(t, effort=tau))
-        self.pub_gains(joint_state(t, position=self.gain_scale, velocity=alpha))
+        self.pub_gains(joint_state(t, position=self.core.gain_scale, velocity=self.core.alpha))
         self.commands += 1
         self.publish_diagnostics(t)
 
@@ -465,7 +413,7 @@ class ControllerNode(GraphNode):
         for j, (name, level, sat) in enumerate(zip(JOINT_NAMES, levels, saturated, strict=True)):
             values: dict[str, object] = {"controller": self.kind, "saturated": bool(sat)}
             if isinstance(self.law, AdaptiveFuzzyOflc):
-                values["gain_scale"] = float(self.gain_scale[j])
+                values["gain_scale"] = float(self.core.gain_scale[j])
             array.status.append(
                 diagnostic_status(
                     f"controller: {name}",

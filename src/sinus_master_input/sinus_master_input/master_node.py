@@ -9,7 +9,6 @@ in real time) it publishes /master/setpoint_js and the tip pose that setpoint as
 
 from __future__ import annotations
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
@@ -21,14 +20,20 @@ from sinus_robot_sim.conversions import (
     stamp_ns,
     time_msg,
 )
-from sinus_robot_sim.joints import JOINT_NAMES, JointLimits
+from sinus_robot_sim.joints import JOINT_NAMES
 from sinus_robot_sim.kinematics import tip_pose
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
 from std_srvs.srv import Trigger
 
+from sinus_master_input.console import (
+    DEFAULT_MOTION_SCALE,
+    DEFAULT_VELOCITY_LIMIT,
+    console_teleop,
+    script_position,
+    scripted_trajectory,
+)
 from sinus_master_input.joy_mapping import JoyIntegrator, JoyMapping
-from sinus_master_input.teleop import TeleopConfig, TeleopProcessor, TeleopState
-from sinus_master_input.trajectories import make_trajectory
+from sinus_master_input.teleop import TeleopState
 from sinus_robot_sim import graph
 
 INPUTS = ("script", "joy")
@@ -55,11 +60,13 @@ class MasterNode(GraphNode):
             "rate_hz", 500.0, "Setpoint rate in real-time mode [Hz].", low=1.0, high=5000.0
         )
         scale = self.declare(
-            "motion_scale", [1.0, 1.0, 1.0, 1.0], "Slave increment per master increment, per joint."
+            "motion_scale",
+            list(DEFAULT_MOTION_SCALE),
+            "Slave increment per master increment, per joint.",
         )
         vlimit = self.declare(
             "velocity_limit",
-            [0.05, 4.0, 5.0, 3.0],
+            list(DEFAULT_VELOCITY_LIMIT),
             "Setpoint velocity limit per joint [m/s, rad/s, rad/s, rad/s].",
         )
         self.diagnostics_every = self.declare(
@@ -71,23 +78,14 @@ class MasterNode(GraphNode):
         )
         if self.input not in INPUTS:
             raise StartupError(f"parameter input: '{self.input}' is not one of {INPUTS}")
-        limits = JointLimits()
         try:
-            options = {"seed": int(seed)} if trajectory == "multisine" else {}
-            if trajectory != "hold":
-                options["duration_scale"] = float(duration_scale)
-            self.trajectory = make_trajectory(trajectory, **options)
-            q0 = self.trajectory.sample(0.0)[0]
-            config = TeleopConfig(
-                rate_hz=float(self.rate_hz),
-                motion_scale=np.asarray(scale),
-                velocity_limit=np.asarray(vlimit),
-                lower=limits.lower,
-                upper=limits.upper,
+            self.trajectory = scripted_trajectory(
+                trajectory, seed=int(seed), duration_scale=float(duration_scale)
             )
+            q0 = self.trajectory.sample(0.0)[0]
+            self.teleop = console_teleop(self.trajectory, float(self.rate_hz), scale, vlimit)
         except (ValueError, TypeError) as exc:
             raise StartupError(str(exc)) from exc
-        self.teleop = TeleopProcessor(config, q0)
         self.joy: JoyIntegrator | None = None
         self.joy_input: tuple[list[float], list[int]] = ([], [])
         if self.input == "joy":
@@ -137,7 +135,7 @@ class MasterNode(GraphNode):
                 master_q, clutch, present = self.joy.step([], [], 0.0)
         else:
             t_traj = t_ns if self.lockstep() else t_ns - self.t0_ns
-            master_q = self.trajectory.sample(t_traj * 1e-9)[0]
+            master_q = script_position(self.trajectory, t_traj)
             clutch, present = False, True
         self.prev_t = t_ns
         out = self.teleop.step(master_q, clutch=clutch, operator_present=present)

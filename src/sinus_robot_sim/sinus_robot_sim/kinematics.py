@@ -173,6 +173,41 @@ def tip_pose(q: npt.ArrayLike) -> FloatArray:
     return pose
 
 
+def tip_poses(q: npt.ArrayLike) -> FloatArray:
+    """`tip_pose` of every row of ``q`` (T, 4), shape (T, 4, 4): the same numbers.
+
+    For a whole run at once (the batch engine): each row's link transforms are eq. 1 from
+    its own D-H table, the distinct ones computed once (the 16 planar links share one or,
+    in stage II, two bending angles), and the eq. 2 product runs link by link over all
+    rows in one stacked matrix product, which multiplies each row's 4x4 matrices as the
+    single-row product does.
+    """
+    rows = np.asarray(q, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != N_JOINTS:
+        raise ValueError(f"q must have shape (T, {N_JOINTS}), got {rows.shape}")
+    if not np.all(np.isfinite(rows)):
+        raise ValueError("joint vectors q must be finite")
+    links = np.empty((rows.shape[0], N_MODULE_JOINTS, 4, 4))
+    for k, row in enumerate(rows):
+        # dh_table's rows: link 1 (alpha_0 = phi, a_0 = d + l), then planar links.
+        beta = link_bending_angles(float(row[2]))
+        links[k, 0] = dh_transform(row[1], row[0] + LINK_PITCH, beta[0], 0.0)
+        angles = beta.tolist()
+        start = 1
+        while start < N_MODULE_JOINTS:  # a run of equal angles: one transform
+            end = start + 1
+            while end < N_MODULE_JOINTS and angles[end] == angles[start]:
+                end += 1
+            links[k, start:end] = dh_transform(0.0, LINK_PITCH, beta[start], 0.0)
+            start = end
+    frames = np.broadcast_to(np.eye(4), (rows.shape[0], 4, 4))
+    for i in range(N_MODULE_JOINTS):
+        frames = frames @ links[:, i]
+    poses: FloatArray = frames.copy()
+    poses[:, :3, 3] += GRIPPER_LENGTH * poses[:, :3, 0]
+    return poses
+
+
 def tip_position(q: npt.ArrayLike) -> FloatArray:
     """Position of the gripper tip in the base frame, shape (3,), metres."""
     return tip_pose(q)[:3, 3].copy()

@@ -8,10 +8,7 @@ timer with the latest command, braking when commands stop.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -28,15 +25,24 @@ from sinus_robot_sim.conversions import (
     stamp_ns,
     time_msg,
 )
-from sinus_robot_sim.dynamics import SlavePlant, load_plant_params, perturbed
+from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.joints import N_JOINTS, ConfigError
 from sinus_robot_sim.kinematics import joint_frames, tip_pose
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.plant_noise import SensorNoise
+from sinus_robot_sim.slave import (
+    DEFAULT_ENCODER_NOISE_STD,
+    DEFAULT_INITIAL_POSITION,
+    DEFAULT_PERTURBATION,
+    DEFAULT_SUBSTEPS,
+    DEFAULT_TORQUE_NOISE_STD,
+    default_plant_path,
+    seeded_slave,
+    step_period_ns,
+)
 
 
 def default_plant_file() -> str:
-    return str(Path(get_package_share_directory("sinus_robot_sim")) / "config" / "plant.yaml")
+    return str(default_plant_path())
 
 
 class PlantNode(GraphNode):
@@ -46,14 +52,14 @@ class PlantNode(GraphNode):
             "rate_hz", 500.0, "Control and publishing rate [Hz].", low=10.0, high=5000.0
         )
         substeps = self.declare(
-            "substeps", 10, "RK4 substeps per control period.", low=1, high=1000
+            "substeps", DEFAULT_SUBSTEPS, "RK4 substeps per control period.", low=1, high=1000
         )
         seed = self.declare(
             "seed", 0, "Seed of the parameter perturbation and sensor noise.", low=0, high=2**31 - 1
         )
         perturbation = self.declare(
             "perturbation",
-            0.15,
+            DEFAULT_PERTURBATION,
             "Relative deviation of the true plant parameters from the nominal ones.",
             low=0.0,
             high=0.5,
@@ -63,13 +69,13 @@ class PlantNode(GraphNode):
         )
         q0 = self.declare(
             "initial_position",
-            [0.002, 0.0, 0.05, 0.9],
+            list(DEFAULT_INITIAL_POSITION),
             "Initial joint position [m, rad, rad, rad].",
         )
         self.encoder_noise = np.asarray(
             self.declare(
                 "encoder_noise_std",
-                [2.0e-6, 2.0e-4, 2.0e-4, 2.0e-4],
+                list(DEFAULT_ENCODER_NOISE_STD),
                 "Encoder noise standard deviation per joint [m, rad, rad, rad].",
             ),
             dtype=float,
@@ -77,7 +83,7 @@ class PlantNode(GraphNode):
         self.torque_noise = np.asarray(
             self.declare(
                 "torque_noise_std",
-                [1.0e-4, 1.0e-5, 1.0e-5, 1.0e-5],
+                list(DEFAULT_TORQUE_NOISE_STD),
                 "Joint torque sensor noise standard deviation per joint [N*m].",
             ),
             dtype=float,
@@ -114,14 +120,16 @@ class PlantNode(GraphNode):
             nominal = load_plant_params(path)
         except (ConfigError, OSError) as exc:
             raise StartupError(str(exc)) from exc
-        root = np.random.SeedSequence(int(seed))
-        param_seq, noise_seq = root.spawn(2)
-        true_params = perturbed(nominal, np.random.default_rng(param_seq), float(perturbation))
-        self.plant = SlavePlant(true_params, np.asarray(q0, dtype=float), substeps=int(substeps))
-        self.noise = SensorNoise(
-            np.random.default_rng(noise_seq), self.encoder_noise, self.torque_noise
+        self.plant, self.noise = seeded_slave(
+            nominal,
+            int(seed),
+            perturbation=float(perturbation),
+            initial_position=q0,
+            encoder_noise_std=self.encoder_noise,
+            torque_noise_std=self.torque_noise,
+            substeps=int(substeps),
         )
-        self.dt_ns = round(1e9 / float(rate_hz))
+        self.dt_ns = step_period_ns(rate_hz)
         self.step_index = 0
         self.tau = np.zeros(N_JOINTS)
         self.started = False

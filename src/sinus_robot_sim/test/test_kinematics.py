@@ -134,3 +134,23 @@ def test_bad_joint_vectors_are_rejected() -> None:
         kin.tip_pose([0.0, math.nan, 0.0, 0.0])
     with pytest.raises(ValueError, match="bending angle must be finite"):
         kin.link_bending_angles(math.inf)
+
+
+def test_tip_poses_of_a_run_are_tip_pose_row_by_row_to_the_bit() -> None:
+    rng = np.random.default_rng(3)
+    q = np.column_stack(
+        [
+            rng.uniform(0.0, 0.04, 300),
+            rng.uniform(-math.pi, math.pi, 300),
+            rng.uniform(-0.1, 5.0, 300),  # both stages, and clamped beyond the range
+            rng.uniform(0.0, 1.0, 300),
+        ]
+    )
+    q[:20, 2] = 0.0
+    q[20:40, 2] = kin.STAGE_BOUNDARY
+    poses = kin.tip_poses(q)
+    assert poses.shape == (300, 4, 4)
+    for row, pose in zip(q, poses, strict=True):
+        np.testing.assert_array_equal(pose, kin.tip_pose(row))
+    with pytest.raises(ValueError, match="shape"):
+        kin.tip_poses(np.zeros(4))
