@@ -33,7 +33,7 @@ whose flags never form a pattern and clear for ``release_s`` returns to OK.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -48,11 +48,14 @@ from sinus_fdi_observer.observers import (
     ObserverOutput,
     OutputCorrector,
     StateSpaceModel,
+    step_together,
 )
 
 FloatArray = npt.NDArray[np.float64]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+#: ndarray.sum's reduction without its wrapper (the same sums, the same bits).
+_sum = np.add.reduce
 FLAG_TORQUE, FLAG_COMMAND, FLAG_SENSOR = 1, 2, 4
 PATTERNS = {
     FLAG_TORQUE | FLAG_COMMAND: ("actuator", ""),
@@ -79,14 +82,98 @@ class ThresholdShape:
     cap: float = 1.0
 
 
+class ThresholdBank:
+    """Eq. 30 for several channels at once: row i of each array is channel i, (k, 4).
+
+    The arithmetic is `SlidingThreshold`'s, element by element, so a bank of k channels
+    gives exactly what k separate thresholds give, for a k-th of the calls.
+    """
+
+    def __init__(self, minimums: list[FloatArray], dt: float, shape: ThresholdShape) -> None:
+        self.minimum: FloatArray = np.array([np.asarray(m, dtype=float) for m in minimums])
+        self.dt = dt
+        self.shape = shape
+        self.env: FloatArray = np.zeros_like(self.minimum)
+        self.integral: FloatArray = np.zeros_like(self.minimum)
+        self.err_prev: FloatArray = np.zeros_like(self.minimum)
+
+    @property
+    def value(self) -> FloatArray:
+        """Every channel's threshold, (k, 4)."""
+        result: FloatArray = self.minimum * (1.0 + self.shape.gain * self.env)
+        return result
+
+    def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
+        """One step of every channel: `magnitude` (k, 4), `frozen` per joint (4,)."""
+        self.integral, self.err_prev, self.env = _adapted(
+            self.shape,
+            self.dt,
+            self.minimum,
+            self.env,
+            self.integral,
+            self.err_prev,
+            magnitude,
+            frozen,
+        )
+
+
+def _adapted(
+    sh: ThresholdShape,
+    dt: float,
+    minimum: FloatArray,
+    env: FloatArray,
+    integral: FloatArray,
+    err_prev: FloatArray,
+    magnitude: FloatArray,
+    frozen: npt.NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One step of eq. 30's adaptation, elementwise: the new (integral, err_prev, env)."""
+    err = magnitude / minimum - env
+    integral = np.where(frozen, integral, integral + err * dt)
+    s = sh.lam * err + (sh.lam / 2.0) ** 2 * integral + (err - err_prev) / dt
+    moved = env + dt * sh.slew * np.sign(s)
+    return integral, err, np.where(frozen, env, np.minimum(np.maximum(moved, 0.0), sh.cap))
+
+
+def _row_property(name: str) -> property:
+    """A SlidingThreshold attribute that is its row of the bank's array `name`."""
+
+    def get(self: SlidingThreshold) -> FloatArray:
+        row: FloatArray = getattr(self.bank, name)[self.row]
+        return row
+
+    def set_(self: SlidingThreshold, value: npt.ArrayLike) -> None:
+        getattr(self.bank, name)[self.row] = value
+
+    return property(get, set_)
+
+
 class SlidingThreshold:
-    def __init__(self, minimum: FloatArray, dt: float, shape: ThresholdShape) -> None:
+    """One channel's eq. 30 threshold: row `row` of a `ThresholdBank` (its own if none).
+
+    `minimum`, `env`, `integral` and `err_prev` read and write that row, so a channel's
+    minimum can be set (calibration does) whether it adapts alone or in a bank.
+    """
+
+    minimum = _row_property("minimum")
+    env = _row_property("env")
+    integral = _row_property("integral")
+    err_prev = _row_property("err_prev")
+
+    def __init__(
+        self,
+        minimum: FloatArray,
+        dt: float,
+        shape: ThresholdShape,
+        *,
+        bank: ThresholdBank | None = None,
+        row: int = 0,
+    ) -> None:
+        self.bank = bank if bank is not None else ThresholdBank([minimum], dt, shape)
+        self.row = row
         self.minimum = np.asarray(minimum, dtype=float)
         self.dt = dt
         self.shape = shape
-        self.env = np.zeros(N_JOINTS)
-        self.integral = np.zeros(N_JOINTS)
-        self.err_prev = np.zeros(N_JOINTS)
 
     @property
     def value(self) -> FloatArray:
@@ -94,13 +181,17 @@ class SlidingThreshold:
         return result
 
     def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
-        sh = self.shape
-        err = magnitude / self.minimum - self.env
-        self.integral = np.where(frozen, self.integral, self.integral + err * self.dt)
-        s = sh.lam * err + (sh.lam / 2.0) ** 2 * self.integral + (err - self.err_prev) / self.dt
-        self.err_prev = err
-        env = self.env + self.dt * sh.slew * np.sign(s)
-        self.env = np.where(frozen, self.env, np.clip(env, 0.0, sh.cap))
+        """One step of this channel alone (its row of the bank)."""
+        self.integral, self.err_prev, self.env = _adapted(
+            self.shape,
+            self.dt,
+            self.minimum,
+            self.env,
+            self.integral,
+            self.err_prev,
+            magnitude,
+            frozen,
+        )
 
 
 @dataclass(frozen=True)
@@ -135,6 +226,18 @@ class JointVerdict:
     identified_as: str = ""
     sensor_channel: str = ""
     quiet_since_ns: int | None = None
+
+    def copy(self) -> JointVerdict:
+        """A copy (what `dataclasses.replace(self)` gives, several times faster)."""
+        return JointVerdict(
+            self.level,
+            self.seen,
+            self.detected_ns,
+            self.identified_ns,
+            self.identified_as,
+            self.sensor_channel,
+            self.quiet_since_ns,
+        )
 
     @property
     def message(self) -> str:
@@ -215,10 +318,24 @@ class DiagnosisCore:
             corrector,
             np.asarray(config.sensor_threshold, float),
         )
-        self.th_torque = SlidingThreshold(config.torque_threshold, config.dt, config.shape)
-        self.th_position = SlidingThreshold(config.position_threshold, config.dt, config.shape)
-        self.th_sensor = SlidingThreshold(config.sensor_threshold, config.dt, config.shape)
-        self.th_fault = SlidingThreshold(config.fault_threshold, config.dt, config.shape)
+        # The four channels' thresholds (rows: torque, position, sensor, fault), adapted
+        # together; th_* are the rows.
+        minimums = [
+            config.torque_threshold,
+            config.position_threshold,
+            config.sensor_threshold,
+            config.fault_threshold,
+        ]
+        self.thresholds = ThresholdBank(minimums, config.dt, config.shape)
+        self.th_torque, self.th_position, self.th_sensor, self.th_fault = (
+            SlidingThreshold(m, config.dt, config.shape, bank=self.thresholds, row=i)
+            for i, m in enumerate(minimums)
+        )
+        self._together = (
+            isinstance(self.obs_u, ModelObserver)
+            and isinstance(self.obs_tau, ModelObserver)
+            and self.obs_u.steps_with(self.obs_tau)
+        )
         self.verdicts = [JointVerdict() for _ in JOINT_NAMES]
         self.torque_window: deque[FloatArray] = deque(maxlen=max(1, config.torque_filter_steps))
         # (stamp, O_tau state, O_tau fault, torque sensor, reading, O_u fault) per step.
@@ -231,18 +348,30 @@ class DiagnosisCore:
         # current operating point (a linear model of a nonlinear plant), followed slowly
         # and frozen on a joint from its detection on. Faults are judged as the change
         # from it, so a model offset is neither an alarm nor part of the estimate.
-        self.baseline_u = np.zeros(N_JOINTS)
-        self.baseline_tau = np.zeros(N_JOINTS)
+        self.baseline = np.zeros((2, N_JOINTS))  # rows: O_u, O_tau
         self.baseline_steps = 0
         # The momentum observer's residual is already a torque: its threshold widens by
         # the torque jump itself.
         gain = getattr(model, "input_gain", None)
         self.input_gain = np.abs(gain()) if callable(gain) else np.ones(N_JOINTS)
         self.torque_jump = np.zeros(N_JOINTS)
+        self._jump_decay = np.exp(-config.dt / config.input_memory_s)  # per step
         self.tau_prev: FloatArray | None = None
         self.torque_event_ns = np.full(N_JOINTS, -(2**62), dtype=np.int64)
         self.torque_flag_prev = np.zeros(N_JOINTS, dtype=bool)
         self.raw_torque_prev: FloatArray | None = None
+
+    @property
+    def baseline_u(self) -> FloatArray:
+        """O_u's healthy fault-estimate baseline (4,)."""
+        row: FloatArray = self.baseline[0]
+        return row
+
+    @property
+    def baseline_tau(self) -> FloatArray:
+        """O_tau's healthy fault-estimate baseline (4,)."""
+        row: FloatArray = self.baseline[1]
+        return row
 
     def start(self, y: FloatArray, v: FloatArray, u: FloatArray) -> None:
         if isinstance(self.obs_u, MomentumObserver):
@@ -267,8 +396,10 @@ class DiagnosisCore:
         if not self.started:
             self.start(y, v, u_prev)
         self.torque_window.append(tau_sensor - u_prev)
-        r_torque = np.mean(np.stack(list(self.torque_window)), axis=0)
-        th_torque = self.th_torque.value
+        # np.mean's sum over the window and its division by the count, the same bits
+        r_torque = _sum(np.array(self.torque_window), axis=0) / len(self.torque_window)
+        # Every threshold of this step (they adapt after the decision).
+        th_torque, th_position, th_sensor_base, th_fault = self.thresholds.value
         # The T-S rules' torque input: the part of the torque channel that the fault
         # estimates do not explain yet (r_tau = actuator fault + torque-sensor error;
         # O_u estimates the first, O_tau minus the second).
@@ -297,38 +428,42 @@ class DiagnosisCore:
         y_u = y
         if encoder_out.any() and isinstance(self.obs_tau, ModelObserver):
             y_u = np.where(encoder_out, y - self.obs_tau.sensor_offset, y)
-        out_u = self.obs_u.step(y_u, v, u_prev, torque_z, torque_raw_z)
-        out_tau = self.obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
+        if self._together:  # the two model observers as one stack (same numbers)
+            assert isinstance(self.obs_u, ModelObserver)
+            assert isinstance(self.obs_tau, ModelObserver)
+            out_u, out_tau = step_together(
+                (self.obs_u, self.obs_tau), (y_u, y), (u_prev, tau_sensor), torque_z, torque_raw_z
+            )
+        else:
+            out_u = self.obs_u.step(y_u, v, u_prev, torque_z, torque_raw_z)
+            out_tau = self.obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
 
-        fault_u = out_u.fault - self.baseline_u
-        fault_tau = out_tau.fault - self.baseline_tau
+        # Both fault estimates as changes from their baselines, rows O_u, O_tau.
+        faults = np.array((out_u.fault, out_tau.fault)) - self.baseline
+        fault_u, fault_tau = faults
         if self.tau_prev is not None:
-            decay = np.exp(-cfg.dt / cfg.input_memory_s)
             self.torque_jump = np.maximum(
-                self.torque_jump * decay, np.abs(tau_sensor - self.tau_prev)
+                self.torque_jump * self._jump_decay, np.abs(tau_sensor - self.tau_prev)
             )
         self.tau_prev = tau_sensor
-        th_position = self.th_position.value
-        th_sensor = (
-            self.th_sensor.value + cfg.input_uncertainty * self.input_gain * self.torque_jump
-        )
-        th_fault = self.th_fault.value
+        th_sensor = th_sensor_base + cfg.input_uncertainty * self.input_gain * self.torque_jump
         th_fault_tau = th_fault + cfg.input_uncertainty * self.torque_jump
-        flags = np.zeros(N_JOINTS, dtype=np.int64)
-        flags |= np.where(np.abs(r_torque) >= th_torque, FLAG_TORQUE, 0)
-        flags |= np.where(
-            (np.abs(out_u.residual) >= th_position) | (np.abs(fault_u) >= th_fault),
-            FLAG_COMMAND,
-            0,
-        )
-        flags |= np.where(
-            (np.abs(out_tau.residual) >= th_sensor) | (np.abs(fault_tau) >= th_fault_tau),
-            FLAG_SENSOR,
-            0,
+        # The channels' magnitudes (the bank's rows), also what the thresholds adapt on.
+        magnitude = np.empty((4, N_JOINTS))
+        abs_torque, abs_position, abs_sensor, abs_fault = magnitude
+        np.abs(r_torque, out=abs_torque)
+        np.abs(out_u.residual, out=abs_position)
+        np.abs(out_tau.residual, out=abs_sensor)
+        abs_fault_u, abs_fault_tau = np.abs(faults)
+        np.maximum(abs_fault_u, abs_fault_tau, out=abs_fault)
+        torque_flag = abs_torque >= th_torque
+        flags: npt.NDArray[np.int64] = (
+            FLAG_TORQUE * torque_flag
+            + FLAG_COMMAND * ((abs_position >= th_position) | (abs_fault_u >= th_fault))
+            + FLAG_SENSOR * ((abs_sensor >= th_sensor) | (abs_fault_tau >= th_fault_tau))
         )
         # A torque-side event: the torque channel's flag rises or falls, or the raw channel
         # jumps by more than its threshold in one step (a fault appearing or going).
-        torque_flag = (flags & FLAG_TORQUE) != 0
         raw = tau_sensor - u_prev
         jump = (
             np.abs(raw - self.raw_torque_prev) >= th_torque
@@ -343,16 +478,12 @@ class DiagnosisCore:
         changed = self._decide(t_ns, flags)
 
         frozen = np.array([vd.level != OK for vd in self.verdicts])
-        self.th_torque.adapt(np.abs(r_torque), frozen)
-        self.th_position.adapt(np.abs(out_u.residual), frozen)
-        self.th_sensor.adapt(np.abs(out_tau.residual), frozen)
-        self.th_fault.adapt(np.maximum(np.abs(fault_u), np.abs(fault_tau)), frozen)
+        self.thresholds.adapt(magnitude, frozen)
         # Baseline: a first-order filter (time constant baseline_s), an average while the
         # run is younger than that, frozen on detected joints.
         self.baseline_steps += 1
         a = 1.0 / min(self.baseline_steps, max(1.0, self.config.baseline_s / self.config.dt))
-        self.baseline_u = np.where(frozen, self.baseline_u, self.baseline_u + a * fault_u)
-        self.baseline_tau = np.where(frozen, self.baseline_tau, self.baseline_tau + a * fault_tau)
+        self.baseline = np.where(frozen, self.baseline, self.baseline + a * faults)
 
         actuator_fault = fault_u
         if cfg.observer == "ts_rflo":
@@ -382,19 +513,22 @@ class DiagnosisCore:
             encoder_fault=encoder_fault,
             torque_sensor_fault=self.torque_sensor_fault.copy(),
             flags=flags,
-            verdicts=[replace(vd) for vd in self.verdicts],
+            verdicts=[vd.copy() for vd in self.verdicts],
             changed=changed,
         )
 
     def _decide(self, t_ns: int, flags: npt.NDArray[np.int64]) -> bool:
         cfg = self.config
         changed = False
+        joint_flags = flags.tolist()
+        if not any(joint_flags) and all(vd.level == OK for vd in self.verdicts):
+            return False  # all quiet: nothing can change (the loop below would find so)
         # Joints with a torque-side flag first, so that their coupling into the others is
         # known when those are judged in the same step.
-        order = sorted(range(N_JOINTS), key=lambda i: not int(flags[i]) & FLAG_TORQUE)
+        order = sorted(range(N_JOINTS), key=lambda i: not joint_flags[i] & FLAG_TORQUE)
         for j in order:
             vd = self.verdicts[j]
-            f = int(flags[j])
+            f = joint_flags[j]
             before = (vd.level, vd.identified_as)
             if vd.level == OK and f and not self._coupled(j, f, t_ns):
                 vd.level, vd.seen, vd.detected_ns = WARN, f, t_ns
@@ -500,8 +634,11 @@ class DiagnosisCore:
         position-based estimate lags the loop by its own dynamics and, at the size of
         the corrective torques, cancels them into a slow limit cycle.)"""
         s = self.config.gains.ts_sharpness
-        consistent_r = 1.0 / (1.0 + np.exp(s * (np.abs(residual_tau) / th_sensor - 1.0)))
-        consistent_f = 1.0 / (1.0 + np.exp(s * (np.abs(fault_tau) / th_fault_tau - 1.0)))
+        # Both memberships ("residual near zero", "estimate near zero") in one pass.
+        z = np.empty((2, N_JOINTS))
+        np.divide(np.abs(residual_tau), th_sensor, out=z[0])
+        np.divide(np.abs(fault_tau), th_fault_tau, out=z[1])
+        consistent_r, consistent_f = 1.0 / (1.0 + np.exp(s * (z - 1.0)))
         trust = np.where(encoder_out, 1.0, consistent_r * consistent_f)
         result: FloatArray = fault_u + trust * (r_torque - fault_u)
         return result

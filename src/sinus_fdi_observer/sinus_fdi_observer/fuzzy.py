@@ -33,9 +33,11 @@ overlap = 1 the full width at half maximum equals the spacing, so neighbouring s
 at membership 0.5. The paper gives only "Gaussian" and the universes, not the widths.
 
 Speed: `MamdaniSystem.evaluate` for a (4,) input (four joints, one control step) takes
-about 30 us (Table 3: 28 us, Table 4: 27-34 us; best and median of 20 x 1000 calls,
-numpy 2.4.6, Python 3.11, 2-core development VM); a scalar call takes 23 us. That is
-well inside a 2 ms control period.
+about 22 us of CPU (Table 3: 24 us, Table 4: 21 us; best of 7 x 2000 calls, numpy 2.4.6,
+Python 3.11, 2-core development VM), a scalar call 17-18 us; both inputs are fuzzified in
+one pass when their tables have as many sets. scikit-fuzzy takes ~2000 times as long for
+the same numbers (`python -m sinus_bringup.benchmark perf`). That is well inside a 2 ms
+control period.
 
 Known behaviour of min-clipping + centroid with these sets (not engine errors: skfuzzy
 gives the same numbers, see test_fuzzy.py):
@@ -189,14 +191,23 @@ class GaussianSets:
             raise ValueError(f"fuzzy sets: unknown label {label!r}, have {self.labels}") from None
 
     def clip(self, x: ArrayLike) -> FloatArray:
-        """`x` clipped to the universe."""
-        return np.clip(np.asarray(x, dtype=np.float64), self.low, self.high)
+        """`x` clipped to the universe (NaN stays NaN)."""
+        # np.clip's value for every input, without its wrapper's cost (it was a fifth of
+        # an evaluation of the four joints).
+        out: FloatArray = np.minimum(
+            np.maximum(np.asarray(x, dtype=np.float64), self.low), self.high
+        )
+        return out
 
     def memberships(self, x: ArrayLike) -> FloatArray:
         """Memberships of `x` (clipped to the universe first), shape x.shape + (n_sets,)."""
         d = self.clip(x)[..., np.newaxis] - self.centers
         out: FloatArray = np.exp(-(d * d) * self._inv_two_var)
         return out
+
+
+#: max over an axis as the ufunc reduction (ndarray.max's value, without its wrapper).
+_max = np.maximum.reduce
 
 
 def _centroid_weights(y: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -259,11 +270,39 @@ class MamdaniSystem:
         self._output_mf = output_sets.memberships(self.output_universe).T.copy()
         self._w_area, self._w_moment = _centroid_weights(self.output_universe)
         self.midpoint = 0.5 * (output_sets.low + output_sets.high)
+        # Both inputs fuzzified in one pass when they have as many sets (Tables 3 and 4):
+        # per input (axis -2) its universe's ends, its centres and -1 / (2 sigma^2).
+        self._paired: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        if n_e == n_de:
+            self._paired = (
+                np.array([error_sets.low, change_sets.low]),
+                np.array([error_sets.high, change_sets.high]),
+                np.stack([error_sets.centers, change_sets.centers]),
+                -np.stack([error_sets._inv_two_var, change_sets._inv_two_var]),
+            )
+
+    def memberships(self, e: ArrayLike, de: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(mu_e, mu_de): the memberships of `e` and `de` in their sets (clipped first).
+
+        Exactly `error_sets.memberships(e)` and `change_sets.memberships(de)`; for inputs
+        of one shape and tables with as many sets per input, computed as one array.
+        """
+        ev = np.asarray(e, dtype=np.float64)
+        dev = np.asarray(de, dtype=np.float64)
+        if self._paired is None or ev.shape != dev.shape:
+            return self.error_sets.memberships(ev), self.change_sets.memberships(dev)
+        low, high, centers, neg_inv_two_var = self._paired
+        x = np.empty((*ev.shape, 2))
+        x[..., 0] = ev
+        x[..., 1] = dev
+        d = np.minimum(np.maximum(x, low), high)[..., np.newaxis] - centers
+        # (d d) (-1 / 2 sigma^2) is -(d d) / (2 sigma^2) to the bit (IEEE signs are exact).
+        mu = np.exp((d * d) * neg_inv_two_var)
+        return mu[..., 0, :], mu[..., 1, :]
 
     def firing(self, e: ArrayLike, de: ArrayLike) -> FloatArray:
         """Rule strengths min(mu_e_i, mu_de_j), shape broadcast(e, de).shape + (n_e, n_de)."""
-        mu_e = self.error_sets.memberships(e)
-        mu_de = self.change_sets.memberships(de)
+        mu_e, mu_de = self.memberships(e, de)
         out: FloatArray = np.minimum(mu_e[..., :, np.newaxis], mu_de[..., np.newaxis, :])
         return out
 
@@ -271,13 +310,13 @@ class MamdaniSystem:
         """Strength of each output set (max over its rules), shape (..., n_out)."""
         w = self.firing(e, de)
         flat = w.reshape(*w.shape[:-2], 1, -1)
-        out: FloatArray = np.where(self._consequent_mask, flat, 0.0).max(axis=-1)
+        out: FloatArray = _max(np.where(self._consequent_mask, flat, 0.0), axis=-1)
         return out
 
     def aggregated(self, e: ArrayLike, de: ArrayLike) -> FloatArray:
         """Aggregated output membership on `output_universe`, shape (..., resolution)."""
         cut = self.activations(e, de)
-        out: FloatArray = np.minimum(cut[..., :, np.newaxis], self._output_mf).max(axis=-2)
+        out: FloatArray = _max(np.minimum(cut[..., :, np.newaxis], self._output_mf), axis=-2)
         return out
 
     def evaluate(self, e: ArrayLike, de: ArrayLike) -> FloatArray:

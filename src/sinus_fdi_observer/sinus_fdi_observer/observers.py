@@ -37,6 +37,7 @@ in use has one.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -51,6 +52,15 @@ FloatArray = npt.NDArray[np.float64]
 OBSERVERS = ("flo", "rflo", "ts_rflo", "gmo")
 OFFSET_GAIN = 0.01  # per step: how fast an identified encoder offset may change
 VS_LAYER = 1.0  # boundary layer of the variable-structure term, in residual thresholds
+
+# The T-S rules' weights as products of two memberships, from the rows of
+# [high P, high T, high U, low P, low T, low U]: normal = low P low U, actuator = high P
+# high T, encoder = high P low T, torque sensor = low P high U.
+_RULE_FIRST = np.array([3, 0, 0, 3])
+_RULE_SECOND = np.array([5, 1, 4, 2])
+
+#: ndarray.sum's reduction without its wrapper (the same pairwise sums, the same bits).
+_sum = np.add.reduce
 
 
 class StateSpaceModel(Protocol):
@@ -203,13 +213,19 @@ class ModelObserver:
         the torque sensor disagrees before the joint has moved (alpha_3); P low and U low:
         normal. The weights sum to one.
         """
-        s = self.gains.ts_sharpness
-        hi_p = 1.0 / (1.0 + np.exp(-s * (position_z - 1.0)))
-        hi_t = 1.0 / (1.0 + np.exp(-s * (torque_raw_z - 1.0)))
-        hi_u = 1.0 / (1.0 + np.exp(-s * (torque_z - 1.0)))
-        return np.stack(
-            [(1 - hi_p) * (1 - hi_u), hi_p * hi_t, hi_p * (1 - hi_t), (1 - hi_p) * hi_u], axis=1
-        )
+        z = np.empty((3, N_JOINTS))
+        z[0], z[1], z[2] = position_z, torque_raw_z, torque_z
+        return self._rule_weights(z).T.copy()
+
+    def _rule_weights(self, z: FloatArray) -> FloatArray:
+        """`ts_weights` as (4 rules, ...) from z = [P, T, U] (3, ...), all in one pass: the
+        three memberships "high" as one logistic, the rules as products of pairs."""
+        memberships = np.empty((6, *z.shape[1:]))
+        high = memberships[:3]
+        np.divide(1.0, 1.0 + np.exp(-self.gains.ts_sharpness * (z - 1.0)), out=high)
+        np.subtract(1, high, out=memberships[3:])
+        weights: FloatArray = memberships[_RULE_FIRST] * memberships[_RULE_SECOND]
+        return weights
 
     def step(
         self,
@@ -219,37 +235,84 @@ class ModelObserver:
         torque_z: FloatArray,
         torque_raw_z: FloatArray | None = None,
     ) -> ObserverOutput:
-        x_prior = self._propagate(self.x, u, self.fault)
-        y_prior = (self.model.C * x_prior).sum(axis=1) + self.model.c0 + self.correction
-        e = y - y_prior
-        e_used = np.where(self.sensor_hold, e - self.sensor_offset, e)
-        self.sensor_offset = np.where(
-            self.sensor_hold, self.sensor_offset + OFFSET_GAIN * e_used, 0.0
+        return step_together([self], [y], [u], torque_z, torque_raw_z)[0]
+
+    def steps_with(self, other: ModelObserver) -> bool:
+        """Whether `step_together` can step this observer and `other` as one (one kind,
+        one model, one set of gains, one period)."""
+        return (
+            other.kind == self.kind
+            and other.model is self.model
+            and other.gains is self.gains
+            and other.dt == self.dt
         )
-        k_x, k_d = self.K_x, self.K_d
-        if self.kind == "ts_rflo":
-            raw = torque_z if torque_raw_z is None else torque_raw_z
-            w = self.ts_weights(
-                np.abs(e) / self.residual_scale, np.asarray(torque_z, float), np.asarray(raw, float)
-            )
-            k_x = np.einsum("jr,rjn->jn", w, self.rule_K_x)
-            k_d = np.einsum("jr,rj->j", w, self.rule_K_d)
-        self.x = x_prior + k_x * e_used[:, None]
-        increment = k_d * e_used
-        if self.kind in ("rflo", "ts_rflo"):
-            # |z|^0.5 sgn(z), made linear inside a boundary layer |z| < VS_LAYER so that
-            # round-off and noise around zero do not chatter the estimate.
-            z = e_used / self.residual_scale
-            vs = z / np.sqrt(np.maximum(np.abs(z), VS_LAYER))
-            increment = increment + self.gains.kappa * k_d * self.residual_scale * vs
-        self.fault = self.fault + increment
-        if self.corrector is not None and self._corrects:
-            self.correction = self.corrector.correction(e, e - self.e_prev)
-        self.e_prev = e
-        previous = self.position
-        self.position = (self.model.C * self.x).sum(axis=1) + self.model.c0
-        velocity = (self.position - previous) / self.dt
-        return ObserverOutput(e, self.position.copy(), velocity, self.fault.copy())
+
+
+def step_together(
+    observers: Sequence[ModelObserver],
+    ys: Sequence[FloatArray],
+    us: Sequence[FloatArray],
+    torque_z: FloatArray,
+    torque_raw_z: FloatArray | None = None,
+) -> list[ObserverOutput]:
+    """One `ModelObserver.step` of each observer (encoder reading ys[i], driving torque
+    us[i]; the T-S inputs shared), computed as one stack of them: the same numbers as
+    separate steps, element by element, for about the cost of one. The observers must
+    be of one kind on one model with one set of gains (`steps_with`), as the residual
+    bank's O_u and O_tau are.
+    """
+    first = observers[0]
+    model = first.model
+    x = np.array([o.x for o in observers])  # (k, 4, n)
+    fault = np.array([o.fault for o in observers])  # (k, 4)
+    u = np.array(us, dtype=np.float64)
+    # the model with y replaced by the estimate, driven by u and the fault (_propagate)
+    drive = (model.B_u @ u[:, np.newaxis, :, np.newaxis])[..., 0] + first._b_own * fault[
+        ..., np.newaxis
+    ]
+    x_prior = (first.F @ x[..., np.newaxis])[..., 0] + drive + first.const
+    correction = np.array([o.correction for o in observers])
+    e = np.array(ys, dtype=np.float64) - (_sum(model.C * x_prior, axis=-1) + model.c0 + correction)
+    hold = np.array([o.sensor_hold for o in observers])
+    if hold.any():
+        offset = np.array([o.sensor_offset for o in observers])
+        e_used = np.where(hold, e - offset, e)
+        offsets = np.where(hold, offset + OFFSET_GAIN * e_used, 0.0)
+        for o, row in zip(observers, offsets, strict=True):
+            o.sensor_offset = row
+    else:  # no encoder fault identified (the usual case): nothing held, no offset
+        e_used = e
+        for o in observers:
+            o.sensor_offset.fill(0.0)
+    scale = np.array([o.residual_scale for o in observers])
+    k_x, k_d = first.K_x, first.K_d
+    if first.kind == "ts_rflo":
+        z = np.empty((3, *e.shape))
+        np.divide(np.abs(e), scale, out=z[0])
+        z[1] = torque_z if torque_raw_z is None else torque_raw_z
+        z[2] = torque_z
+        w = first._rule_weights(z)  # (rules, k, joints)
+        # The gains blended over the rules (sum_r w_rj K_rj), summed rule by rule.
+        k_x = _sum(w[..., np.newaxis] * first.rule_K_x[:, np.newaxis], axis=0)
+        k_d = _sum(w * first.rule_K_d[:, np.newaxis], axis=0)
+    x_next = x_prior + k_x * e_used[..., np.newaxis]
+    increment = k_d * e_used
+    if first.kind in ("rflo", "ts_rflo"):
+        # |z|^0.5 sgn(z), made linear inside a boundary layer |z| < VS_LAYER so that
+        # round-off and noise around zero do not chatter the estimate.
+        zs = e_used / scale
+        vs = zs / np.sqrt(np.maximum(np.abs(zs), VS_LAYER))
+        increment = increment + first.gains.kappa * k_d * scale * vs
+    fault_next = fault + increment
+    position = _sum(model.C * x_next, axis=-1) + model.c0
+    velocity = (position - np.array([o.position for o in observers])) / first.dt
+    out = []
+    for i, o in enumerate(observers):
+        if o.corrector is not None and o._corrects:
+            o.correction = o.corrector.correction(e[i], e[i] - o.e_prev)
+        o.x, o.fault, o.e_prev, o.position = x_next[i], fault_next[i], e[i], position[i]
+        out.append(ObserverOutput(e[i], position[i].copy(), velocity[i], fault_next[i].copy()))
+    return out
 
 
 _TERMS_CACHE: dict[tuple[bytes, bytes, int], tuple[FloatArray, ...]] = {}

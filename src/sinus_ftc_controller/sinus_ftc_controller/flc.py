@@ -13,17 +13,29 @@ parameters, so the controller's model is never the true one.
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from sinus_robot_sim.dynamics import (
-    PlantParams,
-    force_coefficients,
-    gravity_elastic,
-    inertia_matrix,
-    velocity_forces,
-)
+from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
 from sinus_robot_sim.joints import N_JOINTS
+
+
+def _vector_solver() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """np.linalg.solve's own gufunc for one right-hand side: the same LAPACK solve, the
+    same numbers, without the wrapper's checks, which cost more than the 4x4 solve
+    itself. F_c is upper triangular with a positive diagonal, never singular."""
+    try:
+        from numpy.linalg import _umath_linalg
+
+        solver: Callable[[np.ndarray, np.ndarray], np.ndarray] = _umath_linalg.solve1
+    except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+        solver = np.linalg.solve
+    return solver
+
+
+_solve_vector = _vector_solver()
 
 
 def _vector(name: str, value: object) -> np.ndarray:
@@ -54,6 +66,18 @@ class FlcConfig:
             if np.any(value < 0.0):
                 raise ValueError(f"FLC config: {name} must not be negative, got {value}")
             object.__setattr__(self, name, value)
+
+    def with_gains_scaled(self, factor: np.ndarray) -> FlcConfig:
+        """These gains times `factor` per joint (limits unchanged), as
+        ``dataclasses.replace(self, kp=kp * factor, ...)`` gives them, without checking
+        them again: `factor` must be non-negative and finite (the adaptive law's gain scale),
+        so the scaled gains stay valid. Called every control period, where the checks
+        would cost more than the law."""
+        scaled = copy.copy(self)
+        object.__setattr__(scaled, "kp", self.kp * factor)
+        object.__setattr__(scaled, "kd", self.kd * factor)
+        object.__setattr__(scaled, "ki", self.ki * factor)
+        return scaled
 
     @staticmethod
     def from_poles(
@@ -100,13 +124,17 @@ class FeedbackLinearizationController:
         e = q_d - q
         de = qd_d - qd
         v = qdd_d + cfg.kp * e + cfg.kd * de + cfg.ki * self._integral
-        p = self.nominal
-        generalized = inertia_matrix(q, p) @ v + velocity_forces(q, qd, p) + gravity_elastic(q, p)
-        tau = np.linalg.solve(force_coefficients(q, p), generalized)
-        limited = np.clip(tau, -cfg.torque_limit, cfg.torque_limit)
+        # I, N, G and F_c from one evaluation of the model (dynamics_terms gives the same
+        # numbers as inertia_matrix, velocity_forces, gravity_elastic, force_coefficients).
+        inertia, velocity, gravity, coefficients = dynamics_terms(q, qd, self.nominal)
+        generalized = inertia @ v + velocity + gravity
+        tau: np.ndarray = _solve_vector(coefficients, generalized)
+        # np.clip's values (here and below) without its wrapper
+        limited: np.ndarray = np.minimum(np.maximum(tau, -cfg.torque_limit), cfg.torque_limit)
         self.saturated = limited != tau
         # Conditional integration: a saturated joint does not wind its integral up.
         grow = ~self.saturated | (np.sign(e) != np.sign(self._integral))
-        self._integral = np.where(grow, self._integral + e * dt, self._integral)
-        np.clip(self._integral, -cfg.integral_limit, cfg.integral_limit, out=self._integral)
+        integral = np.where(grow, self._integral + e * dt, self._integral)
+        np.maximum(integral, -cfg.integral_limit, out=integral)
+        self._integral = np.minimum(integral, cfg.integral_limit)
         return limited

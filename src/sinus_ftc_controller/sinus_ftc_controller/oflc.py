@@ -92,7 +92,6 @@ Pure numpy; no rclpy.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,7 +138,7 @@ def _vector(name: str, value: ArrayLike | None) -> FloatArray:
     if value is None:
         return np.zeros(N_JOINTS)
     out = np.asarray(value, dtype=np.float64)
-    if out.shape != (N_JOINTS,) or not np.all(np.isfinite(out)):
+    if out.shape != (N_JOINTS,) or not np.isfinite(out).all():
         raise ValueError(f"OFLC: {name} must be {N_JOINTS} finite numbers, got {value!r}")
     return out
 
@@ -196,7 +195,7 @@ class ObserverBasedFlc:
         self.wanted = wanted
         limit = self.flc.config.torque_limit
         raw = wanted - f_hat
-        command: FloatArray = np.clip(raw, -limit, limit)
+        command: FloatArray = np.minimum(np.maximum(raw, -limit), limit)  # np.clip's values
         self.saturated = self.flc.saturated | (command != raw)
         return command
 
@@ -285,10 +284,20 @@ class AdaptiveFuzzyOflc:
         self.alpha_raw: FloatArray = self.alpha.copy()
         self.gain_scale: FloatArray = np.ones(N_JOINTS)
         self._filtered: FloatArray | None = None
+        self._gain_dt: float | None = None
+        self._gain: float = 0.0
 
     @property
     def saturated(self) -> NDArray[np.bool_]:
         return self.oflc.saturated
+
+    def _smoothing_gain(self, dt: float) -> float:
+        """The first-order filter's gain for a step of dt (remembered for the last dt)."""
+        if dt != self._gain_dt:
+            tau = self.adaptive.smoothing_s
+            self._gain_dt = dt
+            self._gain = 1.0 - np.exp(-dt / tau) if dt > 0.0 else 0.0
+        return self._gain
 
     @property
     def wanted(self) -> FloatArray:
@@ -325,9 +334,9 @@ class AdaptiveFuzzyOflc:
     def scaled_config(self, gain_scale: ArrayLike) -> FlcConfig:
         """Eq. 36: the base gains times `gain_scale` per joint (limits unchanged)."""
         a = np.asarray(gain_scale, dtype=np.float64)
-        return dataclasses.replace(
-            self.base, kp=self.base.kp * a, kd=self.base.kd * a, ki=self.base.ki * a
-        )
+        if a.shape != (N_JOINTS,) or not (np.all(np.isfinite(a)) and np.all(a >= 0.0)):
+            raise ValueError(f"OFLC: gain_scale must be {N_JOINTS} non-negative numbers, got {a}")
+        return self.base.with_gains_scaled(a)
 
     def step(
         self,
@@ -359,8 +368,7 @@ class AdaptiveFuzzyOflc:
                 # The filter starts at the first fuzzy value (no ramp from an arbitrary one).
                 self._filtered = raw.copy()
             else:
-                gain = 1.0 - np.exp(-dt / tau) if dt > 0.0 else 0.0
-                self._filtered = self._filtered + gain * (raw - self._filtered)
+                self._filtered = self._filtered + self._smoothing_gain(dt) * (raw - self._filtered)
             used = np.clip(self._filtered, *ALPHA_RANGE)
         else:
             used = _vector("alpha", alpha)
@@ -369,7 +377,8 @@ class AdaptiveFuzzyOflc:
                 raise ValueError(f"OFLC: alpha must be in [{low}, {high}], got {used}")
         self.alpha = used
         self.gain_scale = used / self.reference
-        self.oflc.flc.config = self.scaled_config(self.gain_scale)
+        # The scale is positive and finite by construction (alpha in ALPHA_RANGE).
+        self.oflc.flc.config = self.base.with_gains_scaled(self.gain_scale)
         return self.oflc.step(
             q,
             qd,

@@ -52,7 +52,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +64,24 @@ from sinus_robot_sim.joints import N_JOINTS, ConfigError, JointLimits
 from sinus_robot_sim.yaml_errors import describe
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def _vector_solver() -> Callable[[FloatArray, FloatArray], FloatArray]:
+    """np.linalg.solve's own gufunc for one right-hand side, to be called directly: the
+    same LAPACK solve, so the same numbers, without the wrapper's argument checks and
+    error-state set-up, which take most of the time of a 4x4 solve (the plant solves 40
+    a period). The matrices solved with it (inertia) are positive definite, so the
+    wrapper's singular-matrix error is not needed. np.linalg.solve if numpy moved it."""
+    try:
+        from numpy.linalg import _umath_linalg
+
+        solver: Callable[[FloatArray, FloatArray], FloatArray] = _umath_linalg.solve1
+    except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+        solver = np.linalg.solve  # type: ignore[assignment]
+    return solver
+
+
+_solve_vector = _vector_solver()
 
 # Below this argument the closed forms of the arc functions lose digits to cancellation;
 # their Taylor series are used instead (truncation error < 1e-12 there).
@@ -546,9 +564,8 @@ def _acceleration(
     qv: FloatArray, qdv: FloatArray, generalized_force: FloatArray, p: PlantParams
 ) -> FloatArray:
     inertia, velocity, gravity = _eq3_terms(qv, qdv, p)
-    return np.linalg.solve(inertia, generalized_force - velocity - gravity).astype(
-        np.float64, copy=False
-    )
+    result: FloatArray = _solve_vector(inertia, generalized_force - velocity - gravity)
+    return result
 
 
 def joint_acceleration(
@@ -666,26 +683,29 @@ class SlavePlant:
         tau_v = _vector(tau, "tau")
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt}")
-        delta_v = np.zeros(N_JOINTS) if delta is None else _vector(delta, "delta")
+        delta_v = None if delta is None else _vector(delta, "delta")
         p = self._params
         # A braked drive ignores the command; otherwise the motors saturate at their limit.
         applied = np.zeros(N_JOINTS) if brake else np.clip(tau_v, -p.torque_limit, p.torque_limit)
         h = dt / self._substeps
+        half, sixth = 0.5 * h, h / 6.0
         q, qd = self._q, self._qd
         lower, upper = p.limits.lower, p.limits.upper
         for _ in range(self._substeps):
             if brake:
-                q, qd = self._braked_substep(q, qd, delta_v, h)
+                q, qd = self._braked_substep(
+                    q, qd, np.zeros(N_JOINTS) if delta_v is None else delta_v, h
+                )
             else:
                 k1q, k1v = qd, self._qdd(q, qd, applied, delta_v)
-                q2, v2 = q + 0.5 * h * k1q, qd + 0.5 * h * k1v
+                q2, v2 = q + half * k1q, qd + half * k1v
                 k2q, k2v = v2, self._qdd(q2, v2, applied, delta_v)
-                q3, v3 = q + 0.5 * h * k2q, qd + 0.5 * h * k2v
+                q3, v3 = q + half * k2q, qd + half * k2v
                 k3q, k3v = v3, self._qdd(q3, v3, applied, delta_v)
                 q4, v4 = q + h * k3q, qd + h * k3v
                 k4q, k4v = v4, self._qdd(q4, v4, applied, delta_v)
-                q = q + (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-                qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+                q = q + sixth * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+                qd = qd + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
             # Inelastic stops: back onto the limit, no velocity into it.
             below, above = q < lower, q > upper
             if below.any() or above.any():
@@ -708,7 +728,11 @@ class SlavePlant:
         qd_next = np.linalg.solve(damped, rhs).astype(np.float64, copy=False)
         return q + h * qd_next, qd_next
 
-    def _qdd(self, q: FloatArray, qd: FloatArray, tau: FloatArray, delta: FloatArray) -> FloatArray:
+    def _qdd(
+        self, q: FloatArray, qd: FloatArray, tau: FloatArray, delta: FloatArray | None
+    ) -> FloatArray:
         p = self._params
-        force = _force_coefficients(float(q[2]), p) @ tau - delta
+        force = _force_coefficients(float(q[2]), p) @ tau
+        if delta is not None:  # (x - 0.0 is x: no delta is a zero delta, bit for bit)
+            force = force - delta
         return _acceleration(q, qd, force, p)
