@@ -6,7 +6,7 @@ STAMPS := .stamps
 ROS_SYSTEM := $(wildcard /opt/ros/jazzy/setup.bash)
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate bench
+.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate bench bench-perf
 
 all: build
 
@@ -65,6 +65,12 @@ model: build
 bench: build
 	./env.sh python -m sinus_bringup.benchmark fdi --out bags/bench/fdi
 	./env.sh python -m sinus_bringup.benchmark ftc --out bags/bench/ftc
+
+# Speed (issue 6): the five-process DDS ring floor, the graph in lock-step and in real
+# time at 1 kHz, the cores' step cost, the fuzzy engine against scikit-fuzzy. Takes a few
+# minutes; the figures depend on the machine's load (perf.json records it).
+bench-perf: build
+	./env.sh python -m sinus_bringup.benchmark perf --out bags/bench/perf
 
 # The diagnosis thresholds (sinus_fdi_observer/config/diagnosis.yaml) from healthy runs on
 # seeds 100-104, never the benchmark's. Run after `make model`. About 6 minutes.

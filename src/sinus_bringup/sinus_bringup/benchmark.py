@@ -10,11 +10,17 @@ recorded inputs by replaying the diagnosis core on the bag (the observers are no
 control loop, so what they would have computed in the graph is exactly this, and the
 benchmark checks that for the in-graph observer). Runs already in DIR are reused, so an
 interrupted benchmark resumes. Writes DIR/fdi.json and DIR/fdi.md.
+
+`--engine batch` (fdi, ftc): the same matrix on the in-process batch engine
+(`sinus_bringup.batch`, `--jobs` processes), which computes what the lock-step graph
+computes without ROS or bags; the reports say which engine made them (`engine`), and the
+runs' summaries go to DIR/batch_runs/.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import shutil
@@ -33,8 +39,9 @@ from sinus_fdi_observer.settings import default_settings_path
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.plant_node import default_plant_file
 
-from sinus_bringup import scenario_files
+from sinus_bringup import batch, perf, scenario_files
 from sinus_bringup.fdi_score import (
+    Recording,
     estimates_from_steps,
     events_from_steps,
     load_recording,
@@ -43,6 +50,10 @@ from sinus_bringup.fdi_score import (
 from sinus_bringup.summary import tip_errors_of_bag
 
 NORMAL = "normal"
+#: fdi / ftc --engine: the lock-step graph (a subprocess per run, bags) or the batch
+#: engine (sinus_bringup.batch: the same cores in process, the same numbers).
+ENGINES = ("ros", "batch")
+ENGINE_HELP = "ros: the lock-step graph, recorded (default); batch: the in-process engine"
 NOT_FDI = ("multisine", "identification_access", "steps")  # identification, step response
 
 
@@ -102,12 +113,23 @@ def run_once(
 
 
 def score_observers(bag: Path, observers: tuple[str, ...]) -> dict[str, dict[str, Any]]:
-    rec = load_recording(bag)
+    return score_recording(load_recording(bag), observers)
+
+
+def score_recording(
+    rec: Recording, observers: tuple[str, ...], *, in_loop: str | None = None
+) -> dict[str, dict[str, Any]]:
+    """Every observer scored on a run's recorded inputs (a replay of its diagnosis core),
+    and the run's own diagnosis as "_graph". `in_loop`: the observer that ran in the
+    loop of a batch run, scored from the run itself (its replay computes the same)."""
     nominal = load_plant_params(default_plant_file())
     settings = default_settings_path()
     identified = load_model_default()
     results = {}
     for name in observers:
+        if name == in_loop and rec.diagnostics is not None:
+            results[name] = score(rec, rec.diagnostics, rec.estimates)
+            continue
         core = build_core(name, settings, None, nominal, identified=identified)
         steps = replay(
             core, rec.stamps, rec.measured, rec.measured_velocity, rec.measured_effort, rec.commands
@@ -192,7 +214,8 @@ def markdown(report: dict[str, Any]) -> str:
         "# FDI benchmark",
         "",
         f"{report['runs']} runs: scenarios {', '.join(report['scenarios'])}; "
-        f"seeds {report['seeds']}; lock-step; FLC in the loop; "
+        f"seeds {report['seeds']}; lock-step ({report.get('engine', 'ros')} engine); "
+        "FLC in the loop; "
         f"{report['runs_reused']} runs reused from an earlier invocation, the others took "
         f"{report['wall_time_s']:.0f} s of wall time.",
         "",
@@ -224,16 +247,65 @@ def markdown(report: dict[str, Any]) -> str:
             k = o["by_kind"].get(kind, {"faults": 0, "detected": 0, "identified_correctly": 0})
             cells.append(f"{k['detected']} / {k['identified_correctly']} / {k['faults']}")
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
+    consistency = (
         f"The in-graph observer ({report['graph_observer']}) scored from the bag's "
         f"/diagnostics equals its offline replay in {report['graph_consistent_runs']} of "
-        f"{report['runs']} runs.",
+        f"{report['runs']} runs."
+    )
+    if report.get("engine") == "batch":
+        consistency = (
+            f"Batch engine: the in-loop observer ({report['graph_observer']}) is scored "
+            "from its own runs, the others on replays of their recorded inputs."
+        )
+    lines += [
+        "",
+        consistency,
         "",
         report["observers"][next(iter(report["observers"]))]["fault_estimate_rmse_definition"],
         "",
     ]
     return "\n".join(lines)
+
+
+def _batch_scores(
+    result: batch.BatchResult, observers: tuple[str, ...], in_loop: str
+) -> dict[str, dict[str, Any]]:
+    """`score_recording` of a batch run (in its worker process)."""
+    return score_recording(result.recording(), observers, in_loop=in_loop)
+
+
+def fdi_batch_runs(
+    args: argparse.Namespace, matrix: list[tuple[str, int]], observers: tuple[str, ...]
+) -> dict[tuple[str, int], dict[str, Any]]:
+    """The FDI matrix on the batch engine (`batch.run_many`, `args.jobs` processes): per
+    run its summary (also in DIR/batch_runs/) and every observer's scores."""
+    specs = [
+        batch.RunSpec(
+            scenario,
+            "flc",
+            args.graph_observer,
+            seed,
+            args.normal_duration if scenario == NORMAL else None,
+            out=args.out / "batch_runs" / f"{scenario}_seed{seed}",
+            save_arrays=False,
+        )
+        for scenario, seed in matrix
+    ]
+    start = time.monotonic()
+
+    def done(i: int, spec: batch.RunSpec, _result: batch.BatchResult) -> None:
+        print(
+            f"[fdi] batch {i + 1}/{len(specs)} {spec.scenario} seed {spec.seed} "
+            f"({time.monotonic() - start:.0f} s)",
+            flush=True,
+        )
+
+    analyse = functools.partial(_batch_scores, observers=observers, in_loop=args.graph_observer)
+    runs = batch.run_many(specs, args.jobs, analyse=analyse, on_done=done)
+    return {
+        item: {"summary": r.summary, "scored": r.extra}
+        for item, r in zip(matrix, runs, strict=True)
+    }
 
 
 def _profiles(scenario: str) -> dict[int, str]:
@@ -244,7 +316,7 @@ def _profiles(scenario: str) -> dict[int, str]:
 def benchmark_fdi(args: argparse.Namespace) -> int:
     out: Path = args.out
     runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
+    (runs_dir if args.engine == "ros" else out).mkdir(parents=True, exist_ok=True)
     scenarios = args.scenarios or fdi_scenarios()
     for name in scenarios:
         scenario_files.load(name)  # a bad scenario stops here, before any run
@@ -271,23 +343,26 @@ def benchmark_fdi(args: argparse.Namespace) -> int:
         summary = run_once(scenario, seed, run_dir, duration, args.graph_observer)
         return item, {"summary": summary, "bag": run_dir / "bag"}
 
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        for item, res in pool.map(one, matrix):
-            results[item] = res
-            done += 1
-            elapsed = time.monotonic() - start
-            eta = elapsed / done * (len(matrix) - done)
-            print(
-                f"[fdi] graph {done}/{len(matrix)} {item[0]} seed {item[1]} "
-                f"({elapsed:.0f} s, about {eta:.0f} s left)",
-                flush=True,
-            )
+    if args.engine == "batch":
+        results = fdi_batch_runs(args, matrix, observers)
+    else:
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            for item, res in pool.map(one, matrix):
+                results[item] = res
+                done += 1
+                elapsed = time.monotonic() - start
+                eta = elapsed / done * (len(matrix) - done)
+                print(
+                    f"[fdi] graph {done}/{len(matrix)} {item[0]} seed {item[1]} "
+                    f"({elapsed:.0f} s, about {eta:.0f} s left)",
+                    flush=True,
+                )
     graph_wall = time.monotonic() - start
     per_run = []
     consistent = 0
     for k, (scenario, seed) in enumerate(matrix):
         res = results[(scenario, seed)]
-        scored = score_observers(res["bag"], observers)
+        scored = res["scored"] if "scored" in res else score_observers(res["bag"], observers)
         profiles = _profiles(scenario)
         for name in observers:
             for f in scored[name]["faults"]:
@@ -311,6 +386,7 @@ def benchmark_fdi(args: argparse.Namespace) -> int:
         print(f"[fdi] scored {k + 1}/{len(matrix)} {scenario} seed {seed}", flush=True)
     report = {
         "benchmark": "fdi",
+        "engine": args.engine,
         "scenarios": scenarios,
         "seeds": args.seeds,
         "runs": len(matrix),
@@ -367,12 +443,47 @@ def ftc_figure(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
+def _batch_tip_errors(result: batch.BatchResult) -> Any:
+    """A batch run's per-step tip error [m] (in its worker process)."""
+    return result.arrays["tip_error"]
+
+
+def ftc_batch_runs(
+    args: argparse.Namespace, matrix: list[tuple[str, str, int]]
+) -> dict[tuple[str, str, int], Any]:
+    """The FTC matrix on the batch engine (`batch.run_many`, `args.jobs` processes): per
+    run the per-step tip error [m] (the summaries in DIR/batch_runs/)."""
+    specs = [
+        batch.RunSpec(
+            scenario,
+            controller,
+            args.observer,
+            seed,
+            args.normal_duration if scenario == NORMAL else None,
+            out=args.out / "batch_runs" / f"{scenario}_{controller}_seed{seed}",
+            save_arrays=False,
+        )
+        for scenario, controller, seed in matrix
+    ]
+    start = time.monotonic()
+
+    def done(i: int, spec: batch.RunSpec, _result: batch.BatchResult) -> None:
+        print(
+            f"[ftc] batch {i + 1}/{len(specs)} {spec.scenario} {spec.controller} seed "
+            f"{spec.seed} ({time.monotonic() - start:.0f} s)",
+            flush=True,
+        )
+
+    runs = batch.run_many(specs, args.jobs, analyse=_batch_tip_errors, on_done=done)
+    return {item: r.extra for item, r in zip(matrix, runs, strict=True)}
+
+
 def benchmark_ftc(args: argparse.Namespace) -> int:
     import numpy as np
 
     out: Path = args.out
     runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
+    (runs_dir if args.engine == "ros" else out).mkdir(parents=True, exist_ok=True)
     cells = [("normal", "adaptive")] + [(s, c) for s in FTC_FAULTY for c in FTC_CONTROLLERS]
     matrix = [(s, c, seed) for s, c in cells for seed in range(args.seeds)]
     print(f"[ftc] {len(matrix)} runs, {args.jobs} at a time", flush=True)
@@ -385,22 +496,23 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
         run_once(scenario, seed, run_dir, duration, args.observer, controller=controller)
         return item, run_dir / "bag"
 
-    bags: dict[tuple[str, str, int], Path] = {}
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        for done, (item, bag) in enumerate(pool.map(one, matrix), start=1):
-            bags[item] = bag
-            print(
-                f"[ftc] {done}/{len(matrix)} {item[0]} {item[1]} seed {item[2]} "
-                f"({time.monotonic() - start:.0f} s)",
-                flush=True,
-            )
+    if args.engine == "batch":
+        tip_errors = ftc_batch_runs(args, matrix)
+    else:
+        bags: dict[tuple[str, str, int], Path] = {}
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            for done, (item, bag) in enumerate(pool.map(one, matrix), start=1):
+                bags[item] = bag
+                print(
+                    f"[ftc] {done}/{len(matrix)} {item[0]} {item[1]} seed {item[2]} "
+                    f"({time.monotonic() - start:.0f} s)",
+                    flush=True,
+                )
+        tip_errors = {item: tip_errors_of_bag(bag) for item, bag in bags.items()}
     rows = []
     for scenario, controller in cells:
         errors = np.concatenate(
-            [
-                1000.0 * tip_errors_of_bag(bags[(scenario, controller, seed)])
-                for seed in range(args.seeds)
-            ]
+            [1000.0 * tip_errors[(scenario, controller, seed)] for seed in range(args.seeds)]
         )
         condition = "normal" if scenario == NORMAL else "faulty"
         paper = PAPER_FIG24.get((condition, controller))
@@ -422,6 +534,7 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
         )
     report = {
         "benchmark": "ftc",
+        "engine": args.engine,
         "seeds": args.seeds,
         "observer": args.observer,
         "rows": rows,
@@ -431,7 +544,8 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
     lines = [
         "# FTC benchmark (the paper's Fig. 24)",
         "",
-        f"Lock-step, seeds 0-{args.seeds - 1}, observer {args.observer}; tip error over "
+        f"Lock-step ({args.engine} engine), seeds 0-{args.seeds - 1}, observer "
+        f"{args.observer}; tip error over "
         "seeds and time, mm.",
         "",
         "| condition | scenario | controller | min | mean | max | paper min / mean / max |",
@@ -467,13 +581,18 @@ def main(argv: list[str] | None = None) -> int:
         default=6.0,
         help="simulated seconds of each normal run [s] (default 6)",
     )
+    fdi.add_argument("--engine", default="ros", choices=ENGINES, help=ENGINE_HELP)
     ftc = sub.add_parser("ftc", help="the paper's Fig. 24: tip error by controller")
     ftc.add_argument("--out", type=Path, required=True)
     ftc.add_argument("--seeds", type=int, default=10)
     ftc.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)))
     ftc.add_argument("--observer", default="ts_rflo", choices=OBSERVERS)
     ftc.add_argument("--normal-duration", type=float, default=6.0)
+    ftc.add_argument("--engine", default="ros", choices=ENGINES, help=ENGINE_HELP)
+    perf.add_arguments(sub.add_parser("perf", help="speed: DDS floor, graph rates, core step"))
     args = parser.parse_args(argv)
+    if args.which == "perf":
+        return perf.benchmark_perf(args)
     if args.seeds < 1:
         parser.error("--seeds must be >= 1")
     try:

@@ -21,7 +21,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -146,6 +146,37 @@ class GraphNode(Node):
             print(f"error: parameter stats_dir: cannot write {path}: {exc}", flush=True)
 
 
+#: Environment variable choosing the executor every node spins with: "single" (default,
+#: rclpy's SingleThreadedExecutor) or "events" (rclpy's experimental EventsExecutor).
+EXECUTOR_ENV = "SINUS_ROS_EXECUTOR"
+EXECUTORS = ("single", "events")
+
+
+def make_executor(kind: str | None = None) -> Any:
+    """The executor a graph node spins with: `kind`, else $SINUS_ROS_EXECUTOR, else
+    "single".
+
+    "single" is rclpy's SingleThreadedExecutor, added to once (rclpy.spin_once(node)
+    adds and removes the node around every callback). For every wake-up it rebuilds a
+    wait set of all the node's subscriptions, timers, services and QoS event handlers:
+    half of each node's CPU and four fifths of the recorder's in a lock-step run
+    (py-spy). "events" is rclpy.experimental.EventsExecutor (C++), which runs each
+    callback as its event arrives: 92 us of CPU per JointState received here against
+    200-260 us, the five-process ring 1.6 times as fast, lock-step bags byte-identical.
+    It is not the default yet: in one of five runs with a node killed and restarted,
+    the recorder missed the plant's last 20 backbone messages (not seen with "single").
+    Callbacks run one at a time in the spinning thread with either.
+    """
+    choice = kind or os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
+    if choice not in EXECUTORS:
+        raise StartupError(f"{EXECUTOR_ENV}={choice}: not one of {', '.join(EXECUTORS)}")
+    if choice == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 _STOP = threading.Event()
 _SPINNING = threading.Event()
 #: Logged once a node is built and spinning (tests and tools wait for it).
@@ -175,16 +206,19 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
     _STOP.clear()
     _SPINNING.clear()
     node: GraphNode | None = None
+    executor: Any = None
     code = 0
     try:
         signal.signal(signal.SIGINT, _request_stop)
         signal.signal(signal.SIGTERM, _request_stop)
         node = node_factory()
         node.check_overrides()
+        executor = make_executor()
+        executor.add_node(node)
         _SPINNING.set()
         node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
@@ -193,6 +227,9 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if executor is not None:
+            with contextlib.suppress(Exception):
+                executor.shutdown()
         if node is not None:
             node.flush()
             node.write_stats()

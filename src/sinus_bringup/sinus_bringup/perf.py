@@ -1,0 +1,1054 @@
+"""Speed of the teleoperation loop against its floors: DDS, the graph, the cores.
+
+    ./env.sh python -m sinus_bringup.benchmark perf --out DIR [--ring-laps N]
+        [--lockstep-duration S] [--realtime-duration S] [--realtime-rate HZ]
+        [--core-steps N] [--fuzzy-calls N] [--skfuzzy-calls N]
+        [--skip ring|lockstep|realtime|core|fuzzy ...]
+    (make bench-perf: the defaults, into bags/bench/perf)
+
+Measures, in this order, and writes DIR/perf.json and DIR/perf.md:
+
+1. `ring_floor_steps_per_s`: five bare rclpy processes in a ring, each subscribing to
+   the previous one's topic and republishing what it receives: the slave's 4-joint
+   `sensor_msgs/JointState` (stamp, names, position, velocity, effort) with the graph's
+   stream QoS. Laps per second over `--ring-laps` laps after a warm-up, each process
+   spinning the executor the graph's nodes spin (`node_support.make_executor`; the other
+   executor is measured too, `ring_by_executor`). A lock-step cycle passes the state
+   over five hops (plant, bridge, diagnosis, controller, bridge, plant), so this is
+   what the graph cannot beat on this machine.
+2. `lockstep_steps_per_s`: the whole graph (recorder included) in lock-step with the
+   adaptive fuzzy OFLC and the T-S fuzzy RFLO, steps per second of wall time while it
+   steps (start-up excluded: the rate between the first and the last progress count
+   the recorder wrote while stepping), and `lockstep_ratio` = that / the ring floor.
+3. `realtime`: the whole graph in real time (`--realtime-rate`, 1 kHz) for
+   `--realtime-duration` seconds with the recorder on. Each state on /slave/measured_js
+   is paired with the command on /slave/servo_jf that carries its stamp (the controller
+   stamps its answer with the state's stamp). Latency = the recorder's receive time of
+   the command minus its receive time of the state (both bag log times, the recorder's
+   system clock in real time): how long after the state went past on the wire the
+   answer went past, the recorder's own queueing largely common to both. A state is
+   answered on time when its command came within one period of it; unanswered states
+   count as late. Also: the plant's stamp (its sample time, the same system clock) to
+   the command's receipt, the plant's achieved rate, messages lost (summary.json) and
+   each node process's CPU time (utime + stime from /proc) over the run.
+4. `core_step_us`: median wall time of one diagnosis core step (T-S fuzzy RFLO on the
+   shipped fuzzy ARX-Laguerre model, built as the node builds it) plus one adaptive
+   fuzzy OFLC step, four joints, in-process, on a closed loop with the simulated plant
+   (the plant's step not timed): the inputs the graph gives the two nodes. Also their
+   CPU time (`core_step_cpu_us`), which waiting for a core on a busy machine leaves out.
+5. `fuzzy_speedup_vs_skfuzzy`: Table 4's Mamdani system in `sinus_fdi_observer.fuzzy`
+   against the same system built with scikit-fuzzy (test-only dependency), on the same
+   inputs (samples of skfuzzy's antecedent universe, where its fuzzification is exact),
+   the outputs checked equal within 5e-5 of the output range. Per single evaluation and
+   per evaluation of the four joints at once (one control step, the headline).
+
+Timings depend on the machine and on what else runs on it: perf.json records the
+machine's load average before and after each measurement (the graph's own six processes
+raise it by 3-5 on two cores). The nodes spin the executor $SINUS_ROS_EXECUTOR names
+(`sinus_robot_sim.node_support.make_executor`; set it for the whole benchmark). The runs
+of 2 and 3 go to DIR/runs/ and are made afresh every time (a measurement is never
+reused).
+
+Targets (reported, never asserted): lockstep_ratio >= 0.8; real time at 1 kHz on time
+>= 0.995 with p99 latency < 1 ms and nothing lost; core_step_us <= 50;
+fuzzy_speedup_vs_skfuzzy >= 100.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import platform
+import shutil
+import signal
+import statistics
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+RING_SIZE = 5
+RING_TOPIC = "/perf/ring_{index}"
+#: scikit-fuzzy's antecedent universes are sampled like test_fuzzy.py's reference.
+ANTECEDENT_SAMPLES = 401
+#: Outputs of the two fuzzy engines agree within this fraction of the output range
+#: (test_fuzzy.py's tolerance for generic inputs: the engines' centroid discretisations
+#: differ by up to ~1e-5 of the range where a clip level meets no output sample).
+FUZZY_TOLERANCE = 5e-5
+SECTIONS = ("ring", "lockstep", "realtime", "core", "fuzzy")
+
+#: The headline figures (dotted paths into perf.json) and their targets (None: none).
+FIGURES: dict[str, tuple[str, float] | None] = {
+    "ring_floor_steps_per_s": None,
+    "lockstep_steps_per_s": None,
+    "lockstep_ratio": (">=", 0.8),
+    "realtime.on_time_fraction": (">=", 0.995),
+    "realtime.latency_ms.p50": None,
+    "realtime.latency_ms.p99": ("<", 1.0),
+    "realtime.lost": ("==", 0),
+    "core_step_us": ("<=", 50.0),
+    "core.core_step_cpu_us": None,
+    "fuzzy_speedup_vs_skfuzzy": (">=", 100.0),
+    "fuzzy.single.speedup": None,
+}
+
+
+# --- pure parts: latency, on-time, progress rate, agreement ---------------------------
+
+
+@dataclass(frozen=True)
+class AnswerStats:
+    """How the states of a real-time run were answered (see `answer_stats`)."""
+
+    states: int
+    answered: int
+    on_time: int
+    on_time_fraction: float
+    answered_fraction: float
+    latency_ms: dict[str, float | None]
+
+
+def percentile(values: Sequence[float], q: float) -> float | None:
+    """The q-th percentile (0-100, linear interpolation) of `values`, None if empty."""
+    if len(values) == 0:
+        return None
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
+
+
+def answer_stats(
+    states: Mapping[int, int], commands: Mapping[int, int], period_ns: int
+) -> AnswerStats:
+    """Pair each state with the command carrying its stamp.
+
+    `states` and `commands` map a message stamp [ns] to its receive time [ns] (the first
+    receipt when a stamp came twice). A state is answered when a command with its stamp
+    exists, and on time when that command was received at most `period_ns` after the
+    state. Latencies (command receipt - state receipt, ms) over the answered states:
+    p50, p99, max (None when nothing was answered).
+    """
+    latencies = [(commands[s] - t) * 1e-6 for s, t in states.items() if s in commands]
+    on_time = sum(1 for x in latencies if x <= period_ns * 1e-6)
+    n = len(states)
+    return AnswerStats(
+        states=n,
+        answered=len(latencies),
+        on_time=on_time,
+        on_time_fraction=on_time / n if n else 0.0,
+        answered_fraction=len(latencies) / n if n else 0.0,
+        latency_ms={
+            "p50": percentile(latencies, 50.0),
+            "p99": percentile(latencies, 99.0),
+            "max": max(latencies) if latencies else None,
+        },
+    )
+
+
+def rate_from_progress(samples: Sequence[tuple[int, int]], final: int) -> float | None:
+    """Steps per second from (wall time ns, step count) samples of a lock-step run.
+
+    Only samples strictly between the start (count 0) and the end (count `final`) are
+    used, so neither the start-up nor the stop is in the rate: (last count - first count)
+    / (last time - first time) over the distinct samples. None with fewer than two.
+    """
+    inner = sorted({(t, c) for t, c in samples if 0 < c < final})
+    if len(inner) < 2 or inner[-1][0] <= inner[0][0] or inner[-1][1] <= inner[0][1]:
+        return None
+    (t0, c0), (t1, c1) = inner[0], inner[-1]
+    return (c1 - c0) / ((t1 - t0) * 1e-9)
+
+
+def outputs_agree(
+    ours: npt.ArrayLike, theirs: npt.ArrayLike, output_range: float, tolerance: float
+) -> tuple[bool, float]:
+    """(all within `tolerance` x `output_range`, the largest difference / output_range).
+
+    Shapes must match; a NaN on either side is a disagreement.
+    """
+    a = np.asarray(ours, dtype=np.float64)
+    b = np.asarray(theirs, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"fuzzy outputs: shapes differ, {a.shape} and {b.shape}")
+    if a.size == 0:
+        return True, 0.0
+    diff = np.abs(a - b) / output_range
+    worst = float(np.max(diff)) if np.all(np.isfinite(diff)) else math.inf
+    return worst <= tolerance, worst
+
+
+def target_met(value: Any, op: str, bound: float) -> bool | None:
+    """Whether `value op bound` holds; None when there is no value."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return None
+    v = float(value)
+    if op == ">=":
+        return v >= bound
+    if op == "<=":
+        return v <= bound
+    if op == "<":
+        return v < bound
+    if op == "==":
+        return v == bound
+    raise ValueError(f"unknown comparison {op}")
+
+
+def lookup(report: Mapping[str, Any], dotted: str) -> Any:
+    """report["a"]["b"] for "a.b", None when any part is missing."""
+    node: Any = report
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """utime + stime of a process (all its threads) [s], None if it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2 :].split()
+    # Fields after the name: state is field 3, utime 14 and stime 15 (proc(5)).
+    ticks = int(fields[11]) + int(fields[12])
+    return ticks / os.sysconf("SC_CLK_TCK")
+
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _executors() -> tuple[str, ...]:
+    """The executors a node can spin, the one the graph's nodes spin here first."""
+    from sinus_robot_sim.node_support import EXECUTOR_ENV, EXECUTORS
+
+    nodes = os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
+    return (nodes, *(k for k in EXECUTORS if k != nodes))
+
+
+# --- 1. the ring floor ----------------------------------------------------------------
+
+
+def _ring_message() -> Any:
+    from sinus_robot_sim.conversions import joint_state
+
+    return joint_state(
+        0,
+        np.array([0.002, 0.0, 0.05, 0.9]),
+        np.array([1e-4, 2e-3, -3e-3, 0.0]),
+        np.array([1e-4, 2e-5, 3e-5, -1e-5]),
+    )
+
+
+def ring_node(index: int, laps: int, warmup: int, result: Path | None, executor_kind: str) -> int:
+    """One process of the ring: republish what comes in; process 0 also times the laps.
+
+    Process 0 waits until every ring topic has its publisher and subscriber, sends the
+    message, and counts a lap each time it comes back; after `warmup` laps it times
+    `laps` more and writes {"laps", "seconds", "laps_per_s", "lap_ms"} to `result`.
+    The others run until SIGINT or SIGTERM. Each spins the executor the graph's nodes
+    spin (`node_support.make_executor`, `executor_kind`).
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+    from sinus_robot_sim.node_support import make_executor
+
+    from sinus_robot_sim import graph
+
+    stop = threading.Event()
+
+    def request_stop(_signum: int, _frame: object) -> None:
+        stop.set()
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    node = rclpy.create_node(f"ring_{index}")
+    publisher = node.create_publisher(JointState, RING_TOPIC.format(index=index), graph.STREAM_QOS)
+    previous = RING_TOPIC.format(index=(index - 1) % RING_SIZE)
+    lap_ns: list[int] = []
+
+    if index == 0:
+
+        def on_message(msg: JointState) -> None:
+            lap_ns.append(time.perf_counter_ns())
+            if len(lap_ns) <= warmup + laps:
+                publisher.publish(msg)
+            else:
+                stop.set()
+
+    else:
+
+        def on_message(msg: JointState) -> None:
+            publisher.publish(msg)
+
+    node.create_subscription(JointState, previous, on_message, graph.STREAM_QOS)
+    executor = make_executor(executor_kind)
+    executor.add_node(node)
+    try:
+        if index == 0:
+            topics = [RING_TOPIC.format(index=i) for i in range(RING_SIZE)]
+            deadline = time.monotonic() + 60.0
+            while not stop.is_set() and not all(
+                node.count_publishers(t) >= 1 and node.count_subscribers(t) >= 1 for t in topics
+            ):
+                if time.monotonic() > deadline:
+                    print("ring: not connected within 60 s", flush=True)
+                    return 1
+                executor.spin_once(timeout_sec=0.05)
+            lap_ns.append(time.perf_counter_ns())
+            publisher.publish(_ring_message())
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+        if index == 0 and result is not None and len(lap_ns) > warmup + laps:
+            timed = np.diff(np.asarray(lap_ns[warmup : warmup + laps + 1], dtype=np.int64))
+            seconds = float(timed.sum()) * 1e-9
+            data = {
+                "laps": laps,
+                "warmup_laps": warmup,
+                "seconds": seconds,
+                "laps_per_s": laps / seconds,
+                "lap_ms": {
+                    "p50": float(np.percentile(timed, 50)) * 1e-6,
+                    "p99": float(np.percentile(timed, 99)) * 1e-6,
+                    "max": float(timed.max()) * 1e-6,
+                },
+            }
+            result.write_text(json.dumps(data, indent=2) + "\n")
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def measure_ring(
+    work: Path, laps: int, executor_kind: str, warmup: int | None = None
+) -> dict[str, Any]:
+    """Five ring processes in a domain of their own; laps per second (see `ring_node`)."""
+    from sinus_bringup.processes import (
+        NodeProcess,
+        OrchestrationError,
+        isolated_domain,
+        ros_environment,
+    )
+
+    warm = warmup if warmup is not None else max(20, laps // 10)
+    if work.exists():
+        shutil.rmtree(work)
+    (work / "logs").mkdir(parents=True)
+    result = work / "ring.json"
+    load_before = _load()
+    procs: list[NodeProcess] = []
+    with isolated_domain() as domain:
+        env = ros_environment(domain)
+        try:
+            for i in reversed(range(RING_SIZE)):  # the leader last: the others are there
+                command = [
+                    sys.executable,
+                    "-m",
+                    "sinus_bringup.perf",
+                    "ring-node",
+                    "--index",
+                    str(i),
+                    "--laps",
+                    str(laps),
+                    "--warmup",
+                    str(warm),
+                    "--executor",
+                    executor_kind,
+                ]
+                if i == 0:
+                    command += ["--result", str(result)]
+                proc = NodeProcess(f"ring_{i}", command, work / "logs" / f"ring_{i}.log", env)
+                proc.start()
+                procs.append(proc)
+            leader = procs[-1]
+            code = leader.wait(120.0 + laps * 0.05)
+            if code != 0 or not result.is_file():
+                raise OrchestrationError(
+                    f"ring leader exited with {code}; its log ends:\n{leader.log_tail()}"
+                )
+            for proc in procs[:-1]:
+                proc.interrupt()
+            for proc in procs[:-1]:
+                proc.wait(10.0)
+        finally:
+            for proc in procs:
+                proc.kill()
+    data = dict(json.loads(result.read_text()))
+    data.update(
+        processes=RING_SIZE,
+        executor=executor_kind,
+        message="sensor_msgs/JointState, 4 joints, position/velocity/effort",
+        qos="sinus_robot_sim.graph.STREAM_QOS (reliable, transient-local, depth 1000)",
+        ros_domain_id=domain,
+        load_1min_before=load_before,
+        load_1min_after=_load(),
+    )
+    return data
+
+
+# --- 2 and 3. the graph, lock-step and real time ---------------------------------------
+
+
+def _measured_run_class() -> type:
+    """scenario.Run with the stepping phase timed and each node's CPU time sampled.
+
+    Built on first use so that `ring-node` processes need not import the orchestration.
+    """
+    from sinus_bringup.scenario import Run
+    from sinus_robot_sim import graph
+
+    class MeasuredRun(Run):
+        """A Run that also records (wall ns, /clock count) progress and CPU seconds."""
+
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.stepping = False
+            self.progress: list[tuple[int, int]] = []
+            self.phase_s = 0.0
+            self.cpu_start: dict[str, float | None] = {}
+            self.cpu_end: dict[str, float | None] = {}
+
+        def cpu_now(self) -> dict[str, float | None]:
+            return {
+                p.name: cpu_seconds(p.process.pid) if p.process is not None else None
+                for p in self.processes
+            }
+
+        def recorded(self) -> dict[str, int]:
+            path = self.dir / "stats" / "recorder.json"
+            try:
+                with path.open() as handle:  # the file's time and content from one inode
+                    mtime_ns = os.fstat(handle.fileno()).st_mtime_ns
+                    data = json.loads(handle.read())
+            except (OSError, ValueError):
+                return {}
+            counts = dict(data.get("published", {}))
+            if self.stepping:
+                self.progress.append((mtime_ns, int(counts.get(graph.CLOCK.name, 0))))
+            return counts
+
+        def timed(self, phase: Callable[[], None]) -> None:
+            self.cpu_start = self.cpu_now()
+            self.stepping = True
+            start = time.monotonic()
+            try:
+                phase()
+            finally:
+                self.phase_s = time.monotonic() - start
+                self.stepping = False
+                self.cpu_end = self.cpu_now()
+
+        def wait_lockstep_done(self) -> None:
+            self.timed(super().wait_lockstep_done)
+
+        def wait_realtime(self) -> None:
+            self.timed(super().wait_realtime)
+
+    return MeasuredRun
+
+
+def _cpu_report(run: Any) -> dict[str, dict[str, float | None]]:
+    out: dict[str, dict[str, float | None]] = {}
+    for name, end in run.cpu_end.items():
+        start = run.cpu_start.get(name)
+        during = end - start if end is not None and start is not None else None
+        out[name] = {
+            "cpu_s_total": end,
+            "cpu_s_run": during,
+            "cpu_fraction_run": during / run.phase_s
+            if during is not None and run.phase_s
+            else None,
+        }
+    return out
+
+
+def _graph_run(
+    out: Path, *, mode: str, duration_s: float, rate_hz: float, controller: str, observer: str
+) -> tuple[Any, dict[str, Any]]:
+    from sinus_bringup.scenario import RunOptions
+
+    if out.exists():
+        shutil.rmtree(out)
+    opts = RunOptions(
+        scenario="normal",
+        controller=controller,
+        observer=observer,
+        duration_s=duration_s,
+        out=out,
+        mode=mode,
+        rate_hz=rate_hz,
+        quiet=True,
+    )
+    run = _measured_run_class()(opts)
+    summary = run.execute()
+    return run, summary
+
+
+def measure_lockstep(
+    out: Path, duration_s: float, *, controller: str, observer: str, rate_hz: float = 500.0
+) -> dict[str, Any]:
+    """The whole graph in lock-step; steps per second while stepping (see the module)."""
+    load_before = _load()
+    run, summary = _graph_run(
+        out,
+        mode="lockstep",
+        duration_s=duration_s,
+        rate_hz=rate_hz,
+        controller=controller,
+        observer=observer,
+    )
+    final = run.steps + 1
+    rate = rate_from_progress(run.progress, final)
+    method = "recorder progress counts while stepping"
+    if rate is None:  # too short for two progress samples: the whole stepping phase
+        rate = final / run.phase_s if run.phase_s > 0 else None
+        method = "steps / stepping phase (too short for progress samples)"
+    return {
+        "steps_per_s": rate,
+        "method": method,
+        "steps": run.steps,
+        "stepping_wall_s": run.phase_s,
+        "run_wall_s": summary["wall_time_s"],
+        "progress_samples": len(run.progress),
+        "controller": controller,
+        "observer": observer,
+        "rate_hz": rate_hz,
+        "duration_s": duration_s,
+        "lost": summary["lost"],
+        "tip_error_rms_mm": summary["tip_error_mm"]["rms"],
+        "cpu": _cpu_report(run),
+        "run": str(out),
+        "load_1min_before": load_before,
+        "load_1min_after": _load(),
+    }
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def read_receipts(bag: Path, topics: Iterable[str]) -> dict[str, dict[int, int]]:
+    """Per topic: header stamp [ns] -> the recorder's first receive (log) time [ns]."""
+    from sinus_bringup.bag_io import read_messages
+
+    out: dict[str, dict[int, int]] = {t: {} for t in topics}
+    for topic, log_ns, msg in read_messages(bag, list(out)):
+        out[topic].setdefault(_stamp_ns(msg.header.stamp), int(log_ns))
+    return out
+
+
+def measure_realtime(
+    out: Path, duration_s: float, rate_hz: float, *, controller: str, observer: str
+) -> dict[str, Any]:
+    """The whole graph in real time; on-time answers, latency, losses, CPU (see module)."""
+    from sinus_robot_sim import graph
+
+    load_before = _load()
+    run, summary = _graph_run(
+        out,
+        mode="realtime",
+        duration_s=duration_s,
+        rate_hz=rate_hz,
+        controller=controller,
+        observer=observer,
+    )
+    period_ns = round(1e9 / rate_hz)
+    receipts = read_receipts(
+        out / "bag", (graph.MEASURED_JS.name, graph.SERVO_JF.name, graph.PLANT_MEASURED_JS.name)
+    )
+    states, commands = receipts[graph.MEASURED_JS.name], receipts[graph.SERVO_JF.name]
+    stats = answer_stats(states, commands, period_ns)
+    # The same pairing from the plant's sample time (its stamp) instead of the receipt.
+    sampled = answer_stats({s: s for s in states}, commands, period_ns)
+    plant_stamps = np.array(sorted(receipts[graph.PLANT_MEASURED_JS.name]), dtype=np.int64)
+    periods = np.diff(plant_stamps) * 1e-6
+    span_s = (plant_stamps[-1] - plant_stamps[0]) * 1e-9 if len(plant_stamps) > 1 else 0.0
+    return {
+        **asdict(stats),
+        "latency_measured": "recorder receive time of /slave/servo_jf minus that of "
+        "/slave/measured_js with the same stamp (bag log times, system clock)",
+        "from_sample": {
+            "on_time_fraction": sampled.on_time_fraction,
+            "latency_ms": sampled.latency_ms,
+            "measured": "recorder receive time of /slave/servo_jf minus its stamp "
+            "(the plant's sample time of the state it answers)",
+        },
+        "plant": {
+            "steps": len(plant_stamps),
+            "steps_per_s": (len(plant_stamps) - 1) / span_s if span_s > 0 else None,
+            "period_ms": {
+                "p50": percentile(list(periods), 50.0),
+                "p99": percentile(list(periods), 99.0),
+                "max": float(periods.max()) if len(periods) else None,
+            },
+        },
+        "rate_hz": rate_hz,
+        "duration_s": duration_s,
+        "controller": controller,
+        "observer": observer,
+        "lost": summary["lost"],
+        "lost_per_topic": summary["lost_per_topic"],
+        "messages": sum(summary["messages"].values()),
+        "tip_error_rms_mm": summary["tip_error_mm"]["rms"],
+        "cpu": _cpu_report(run),
+        "run": str(out),
+        "load_1min_before": load_before,
+        "load_1min_after": _load(),
+    }
+
+
+# --- 4. the cores ----------------------------------------------------------------------
+
+
+def measure_core(steps: int, *, seed: int = 0, rate_hz: float = 500.0) -> dict[str, Any]:
+    """Median cost of one diagnosis core step plus one adaptive OFLC step, in-process.
+
+    A closed loop as the graph runs it (perturbed plant of `seed`, sensor noise, the
+    sinus-access manoeuvre as setpoint, the core's estimates fed to the controller), the
+    plant's own step not timed.
+    """
+    from sinus_fdi_observer.model import load_model
+    from sinus_fdi_observer.pipeline import build_core
+    from sinus_fdi_observer.settings import default_settings_path
+    from sinus_ftc_controller.oflc import AdaptiveFuzzyOflc, default_flc_config
+    from sinus_master_input.trajectories import make_trajectory
+    from sinus_robot_sim.dynamics import SlavePlant, load_plant_params, perturbed
+    from sinus_robot_sim.plant_node import default_plant_file
+    from sinus_robot_sim.plant_noise import SensorNoise
+
+    load_before = _load()
+    nominal = load_plant_params(default_plant_file())
+    param_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
+    plant = SlavePlant(
+        perturbed(nominal, np.random.default_rng(param_seq), 0.15),
+        np.array([0.002, 0.0, 0.05, 0.9]),
+    )
+    noise = SensorNoise(  # the plant node's defaults
+        np.random.default_rng(noise_seq),
+        np.array([2.0e-6, 2.0e-4, 2.0e-4, 2.0e-4]),
+        np.array([1.0e-4, 1.0e-5, 1.0e-5, 1.0e-5]),
+    )
+    trajectory = make_trajectory("sinus_access")
+    core = build_core("ts_rflo", default_settings_path(), None, nominal, identified=load_model())
+    law = AdaptiveFuzzyOflc(default_flc_config(nominal.max_torque), nominal)
+    dt = 1.0 / rate_hz
+    dt_ns = round(1e9 * dt)
+    tau = np.zeros(4)
+    command_prev: FloatArray | None = None
+    setpoint_velocity_prev: FloatArray | None = None
+    observer_ns: list[int] = []
+    controller_ns: list[int] = []
+    cpu_ns: list[int] = []
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    for k in range(steps):
+        y, v, torque = noise.measure(plant.q, plant.qd, tau)
+        q_d, qd_d, _ = trajectory.sample(k * dt)
+        qdd_d = (
+            np.zeros(4) if setpoint_velocity_prev is None else (qd_d - setpoint_velocity_prev) / dt
+        )
+        setpoint_velocity_prev = qd_d
+        u = torque if command_prev is None else command_prev
+        c0 = cpu()
+        t0 = clock()
+        step = core.step(k * dt_ns, y, v, torque, u)
+        t1 = clock()
+        tau = law.step(
+            y,
+            v,
+            q_d,
+            qd_d,
+            qdd_d,
+            0.0 if k == 0 else dt,
+            actuator_fault=step.actuator_fault,
+            encoder_fault=step.encoder_fault,
+        )
+        t2 = clock()
+        cpu_ns.append(cpu() - c0)
+        observer_ns.append(t1 - t0)
+        controller_ns.append(t2 - t1)
+        command_prev = tau
+        plant.step(tau, dt)
+    total = np.asarray(observer_ns) + np.asarray(controller_ns)
+    return {
+        "core_step_us": float(np.median(total)) * 1e-3,
+        "core_step_us_p90": float(np.percentile(total, 90)) * 1e-3,
+        # CPU time of this thread over the same two calls: what the step costs whatever
+        # else the machine runs (wall time also holds the waits for a core).
+        "core_step_cpu_us": float(np.median(cpu_ns)) * 1e-3,
+        "observer_step_us": float(np.median(observer_ns)) * 1e-3,
+        "controller_step_us": float(np.median(controller_ns)) * 1e-3,
+        "steps": steps,
+        "observer": "ts_rflo on the shipped fuzzy ARX-Laguerre model (pipeline.build_core)",
+        "controller": "adaptive fuzzy OFLC (oflc.AdaptiveFuzzyOflc, node defaults)",
+        "load_1min_before": load_before,
+        "load_1min_after": _load(),
+    }
+
+
+def _skfuzzy_table4(system: Any) -> Any:
+    """Table 4 built with skfuzzy.control exactly as test_fuzzy.py's reference."""
+    import skfuzzy
+    from skfuzzy import control as ctrl
+
+    e = ctrl.Antecedent(
+        np.linspace(system.error_sets.low, system.error_sets.high, ANTECEDENT_SAMPLES), "e"
+    )
+    de = ctrl.Antecedent(
+        np.linspace(system.change_sets.low, system.change_sets.high, ANTECEDENT_SAMPLES), "de"
+    )
+    out = ctrl.Consequent(np.array(system.output_universe), "out", defuzzify_method="centroid")
+    for var, sets in ((e, system.error_sets), (de, system.change_sets), (out, system.output_sets)):
+        for label, c, s in zip(sets.labels, sets.centers, sets.sigmas, strict=True):
+            var[label] = skfuzzy.gaussmf(var.universe, c, s)
+    rules = [
+        ctrl.Rule(e[le] & de[lde], out[system.rules[i][j]])
+        for i, le in enumerate(system.error_sets.labels)
+        for j, lde in enumerate(system.change_sets.labels)
+    ]
+    # skfuzzy's defaults; its cache answers repeated inputs only, and no input repeats
+    # here (array inputs switch it off by themselves).
+    simulation = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules), clip_to_bounds=True)
+    return simulation, (e.universe, de.universe)
+
+
+def _time_calls(call: Callable[[int], Any], count: int) -> tuple[list[Any], list[int]]:
+    results, costs = [], []
+    clock = time.perf_counter_ns
+    for i in range(count):
+        t0 = clock()
+        results.append(call(i))
+        costs.append(clock() - t0)
+    return results, costs
+
+
+def measure_fuzzy(
+    single: int, batches: int, reference_calls: int, *, seed: int = 5
+) -> dict[str, Any]:
+    """Table 4: this engine against scikit-fuzzy on the same inputs (see the module)."""
+    from sinus_fdi_observer.fuzzy import table4_system
+
+    load_before = _load()
+    system = table4_system()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            sim, (e_universe, de_universe) = _skfuzzy_table4(system)
+    except ImportError as exc:
+        return {"error": f"scikit-fuzzy not installed ({exc}); pip install scikit-fuzzy"}
+    rng = np.random.default_rng(seed)
+    n = single + 4 * batches
+    # Distinct grid points of the two antecedent universes, so no input repeats.
+    cells = rng.choice(ANTECEDENT_SAMPLES**2, size=n, replace=n > ANTECEDENT_SAMPLES**2)
+    e_all = e_universe[cells // ANTECEDENT_SAMPLES]
+    de_all = de_universe[cells % ANTECEDENT_SAMPLES]
+    e1, de1 = e_all[:single], de_all[:single]
+    e4 = e_all[single:].reshape(batches, 4)
+    de4 = de_all[single:].reshape(batches, 4)
+
+    def theirs(e: Any, de: Any) -> FloatArray:
+        sim.input["e"] = e
+        sim.input["de"] = de
+        sim.compute()
+        return np.asarray(sim.output["out"], dtype=np.float64)
+
+    for i in range(min(20, single)):  # warm-up: first calls allocate
+        system.evaluate(e1[i], de1[i])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        ours_1, ours_1_ns = _time_calls(lambda i: system.evaluate(e1[i], de1[i]), single)
+        ours_4, ours_4_ns = _time_calls(lambda i: system.evaluate(e4[i], de4[i]), batches)
+        ref_count_1 = max(1, min(single, reference_calls))
+        ref_count_4 = max(1, min(batches, reference_calls))
+        ref_1, ref_1_ns = _time_calls(lambda i: theirs(e1[i], de1[i]), ref_count_1)
+        ref_4, ref_4_ns = _time_calls(lambda i: theirs(e4[i], de4[i]), ref_count_4)
+    span = system.output_sets.high - system.output_sets.low
+    ok_1, worst_1 = outputs_agree(
+        np.array(ours_1[:ref_count_1]), np.array(ref_1), span, FUZZY_TOLERANCE
+    )
+    ok_4, worst_4 = outputs_agree(
+        np.array(ours_4[:ref_count_4]), np.array(ref_4), span, FUZZY_TOLERANCE
+    )
+    ours_single_us = statistics.median(ours_1_ns) * 1e-3
+    ours_batch_us = statistics.median(ours_4_ns) * 1e-3
+    ref_single_us = statistics.median(ref_1_ns) * 1e-3
+    ref_batch_us = statistics.median(ref_4_ns) * 1e-3
+    return {
+        "system": "Table 4 (fuzzy.table4_system): 7 x 7 rules, 201 output samples, centroid",
+        "reference": "scikit-fuzzy control.ControlSystemSimulation, clip_to_bounds, no cache",
+        "single": {
+            "ours_us": ours_single_us,
+            "skfuzzy_us": ref_single_us,
+            "speedup": ref_single_us / ours_single_us,
+            "calls_ours": single,
+            "calls_skfuzzy": ref_count_1,
+            "outputs_equal": ok_1,
+            "max_difference_of_range": worst_1,
+        },
+        "batch_of_4": {
+            "ours_us": ours_batch_us,
+            "skfuzzy_us": ref_batch_us,
+            "speedup": ref_batch_us / ours_batch_us,
+            "calls_ours": batches,
+            "calls_skfuzzy": ref_count_4,
+            "outputs_equal": ok_4,
+            "max_difference_of_range": worst_4,
+        },
+        "tolerance_of_range": FUZZY_TOLERANCE,
+        "outputs_equal": ok_1 and ok_4,
+        "load_1min_before": load_before,
+        "load_1min_after": _load(),
+    }
+
+
+# --- the report ------------------------------------------------------------------------
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def markdown(report: Mapping[str, Any]) -> str:
+    machine = report["machine"]
+    lines = [
+        "# Speed (benchmark perf)",
+        "",
+        f"{machine['started_utc']}, {machine['cpus']} CPUs, load average (1 min) "
+        f"{_fmt(machine['load_1min_start'])} at the start, {_fmt(machine['load_1min_end'])} "
+        f"at the end; the nodes spin the {machine['executor']} executor "
+        "($SINUS_ROS_EXECUTOR). Timings depend on what else runs on the machine.",
+        "",
+        "| figure | measured | target | met |",
+        "| --- | --- | --- | --- |",
+    ]
+    for target in report["targets"]:
+        bound = "" if target["op"] is None else f"{target['op']} {_fmt(target['bound'])}"
+        lines.append(
+            f"| {target['name']} | {_fmt(target['value'])} | {bound} | {_fmt(target['met'])} |"
+        )
+    lines.append("")
+    ring = report.get("ring")
+    if ring:
+        others = ", ".join(
+            f"{kind} executor {_fmt(rate)}"
+            for kind, rate in report.get("ring_by_executor", {}).items()
+            if kind != ring["executor"]
+        )
+        lines += [
+            f"- ring floor: {_fmt(ring['laps_per_s'])} laps/s over {ring['laps']} laps "
+            f"(lap p50 {_fmt(ring['lap_ms']['p50'])} ms, p99 {_fmt(ring['lap_ms']['p99'])} ms), "
+            f"{ring['processes']} processes, {ring['executor']} executor (the nodes'; "
+            f"{others or 'no other measured'}); load {_fmt(ring['load_1min_before'])}",
+        ]
+    lock = report.get("lockstep")
+    if lock:
+        lines += [
+            f"- lock-step ({lock['controller']}, {lock['observer']}): "
+            f"{_fmt(lock['steps_per_s'])} steps/s ({lock['steps']} steps, "
+            f"{_fmt(lock['stepping_wall_s'])} s stepping; {lock['method']}); lost "
+            f"{lock['lost']}; load {_fmt(lock['load_1min_before'])}",
+        ]
+    rt = report.get("realtime")
+    if rt:
+        lat, smp = rt["latency_ms"], rt["from_sample"]["latency_ms"]
+        lines += [
+            f"- real time at {_fmt(rt['rate_hz'])} Hz for {_fmt(rt['duration_s'])} s: "
+            f"{rt['states']} states, {rt['answered']} answered, {rt['on_time']} on time "
+            f"({_fmt(rt['on_time_fraction'])}); latency p50 {_fmt(lat['p50'])} ms, p99 "
+            f"{_fmt(lat['p99'])} ms, max {_fmt(lat['max'])} ms ({rt['latency_measured']}); "
+            f"from the plant's sample: on time {_fmt(rt['from_sample']['on_time_fraction'])}, "
+            f"p50 {_fmt(smp['p50'])} ms, p99 {_fmt(smp['p99'])} ms; plant "
+            f"{_fmt(rt['plant']['steps_per_s'])} steps/s; lost {rt['lost']} of "
+            f"{rt['messages']}; load {_fmt(rt['load_1min_before'])}",
+        ]
+    for key, title in (("lockstep", "lock-step"), ("realtime", "real time")):
+        section = report.get(key)
+        if section and section.get("cpu"):
+            lines += ["", f"CPU per process, {title} (share of one core over the run):", ""]
+            lines += [
+                "| process | CPU s (run) | share | CPU s (total) |",
+                "| --- | --- | --- | --- |",
+            ]
+            for name, cpu in section["cpu"].items():
+                lines.append(
+                    f"| {name} | {_fmt(cpu['cpu_s_run'])} | {_fmt(cpu['cpu_fraction_run'])} "
+                    f"| {_fmt(cpu['cpu_s_total'])} |"
+                )
+    core = report.get("core")
+    lines.append("")
+    if core:
+        lines.append(
+            f"- core step: {_fmt(core['core_step_us'])} us median (observer "
+            f"{_fmt(core['observer_step_us'])} + controller {_fmt(core['controller_step_us'])}; "
+            f"p90 {_fmt(core['core_step_us_p90'])}) over {core['steps']} steps; load "
+            f"{_fmt(core['load_1min_before'])}"
+        )
+    fz = report.get("fuzzy")
+    if fz and "error" not in fz:
+        for key, title in (("batch_of_4", "four joints"), ("single", "one evaluation")):
+            f = fz[key]
+            lines.append(
+                f"- fuzzy, {title}: ours {_fmt(f['ours_us'])} us, skfuzzy "
+                f"{_fmt(f['skfuzzy_us'])} us, speedup {_fmt(f['speedup'])}; outputs equal "
+                f"{_fmt(f['outputs_equal'])} (max difference {_fmt(f['max_difference_of_range'])}"
+                " of the range)"
+            )
+    elif fz:
+        lines.append(f"- fuzzy: {fz['error']}")
+    return "\n".join(lines) + "\n"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `perf` subcommand's options (benchmark.py registers the subcommand)."""
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--ring-laps", type=int, default=2000, help="timed laps of the ring")
+    parser.add_argument(
+        "--lockstep-duration", type=float, default=10.0, help="simulated seconds (default 10)"
+    )
+    parser.add_argument(
+        "--realtime-duration", type=float, default=20.0, help="seconds of real time (default 20)"
+    )
+    parser.add_argument("--realtime-rate", type=float, default=1000.0, help="[Hz] (default 1000)")
+    parser.add_argument("--core-steps", type=int, default=3000, help="in-process steps")
+    parser.add_argument("--fuzzy-calls", type=int, default=2000, help="our evaluations per kind")
+    parser.add_argument(
+        "--skfuzzy-calls", type=int, default=20, help="scikit-fuzzy's per kind (slow: ~0.1 s)"
+    )
+    parser.add_argument("--controller", default="adaptive", help="of the graph runs")
+    parser.add_argument("--observer", default="ts_rflo", help="of the graph runs")
+    parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
+
+
+def benchmark_perf(args: argparse.Namespace) -> int:
+    """Run the measurements not skipped, write DIR/perf.json and DIR/perf.md."""
+    for name in ("ring_laps", "core_steps", "fuzzy_calls", "skfuzzy_calls"):
+        if getattr(args, name) < 1:
+            print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+            return 2
+    if args.lockstep_duration <= 0 or args.realtime_duration <= 0:
+        print("error: durations must be positive", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    skip = set(args.skip)
+    report: dict[str, Any] = {
+        "machine": {
+            "started_utc": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+            "cpus": os.cpu_count(),
+            "load_1min_start": _load(),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            # what every node spins (sinus_robot_sim.node_support.make_executor)
+            "executor": _executors()[0],
+        },
+        "options": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+    }
+
+    def say(text: str) -> None:
+        print(f"[perf] {text}", file=sys.stderr, flush=True)
+
+    from sinus_bringup.processes import OrchestrationError
+
+    try:
+        if "ring" not in skip:
+            # The floor with the executor the graph's nodes spin, and with the other one.
+            for kind in _executors():
+                say(f"ring of {RING_SIZE} processes, {args.ring_laps} laps, {kind} executor")
+                ring = measure_ring(out / "runs" / f"ring_{kind}", args.ring_laps, kind)
+                report.setdefault("ring", ring)
+                report.setdefault("ring_by_executor", {})[kind] = ring["laps_per_s"]
+            report["ring_floor_steps_per_s"] = report["ring"]["laps_per_s"]
+        if "lockstep" not in skip:
+            say(f"lock-step graph, {args.lockstep_duration:g} s simulated")
+            report["lockstep"] = measure_lockstep(
+                out / "runs" / "lockstep",
+                args.lockstep_duration,
+                controller=args.controller,
+                observer=args.observer,
+            )
+            report["lockstep_steps_per_s"] = report["lockstep"]["steps_per_s"]
+            floor = report.get("ring_floor_steps_per_s")
+            rate = report["lockstep_steps_per_s"]
+            report["lockstep_ratio"] = rate / floor if floor and rate else None
+        if "realtime" not in skip:
+            say(f"real-time graph at {args.realtime_rate:g} Hz, {args.realtime_duration:g} s")
+            report["realtime"] = measure_realtime(
+                out / "runs" / "realtime",
+                args.realtime_duration,
+                args.realtime_rate,
+                controller=args.controller,
+                observer=args.observer,
+            )
+        if "core" not in skip:
+            say(f"core step, {args.core_steps} steps in-process")
+            report["core"] = measure_core(args.core_steps)
+            report["core_step_us"] = report["core"]["core_step_us"]
+        if "fuzzy" not in skip:
+            say(f"fuzzy engine against scikit-fuzzy, {args.fuzzy_calls} calls")
+            report["fuzzy"] = measure_fuzzy(args.fuzzy_calls, args.fuzzy_calls, args.skfuzzy_calls)
+            batch = report["fuzzy"].get("batch_of_4")
+            report["fuzzy_speedup_vs_skfuzzy"] = batch["speedup"] if batch else None
+    except OrchestrationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    report["machine"]["load_1min_end"] = _load()
+    report["targets"] = [
+        {
+            "name": name,
+            "value": lookup(report, name),
+            "op": target[0] if target else None,
+            "bound": target[1] if target else None,
+            "met": target_met(lookup(report, name), *target) if target else None,
+        }
+        for name, target in FIGURES.items()
+    ]
+    (out / "perf.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / "perf.md").write_text(markdown(report))
+    print((out / "perf.md").read_text())
+    print(f"[perf] wrote {out / 'perf.json'} and {out / 'perf.md'}", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Internal entry: `python -m sinus_bringup.perf ring-node ...` (a process of the ring)."""
+    parser = argparse.ArgumentParser(prog="python -m sinus_bringup.perf")
+    sub = parser.add_subparsers(dest="which", required=True)
+    node = sub.add_parser("ring-node", help="one process of the ring (started by `perf`)")
+    node.add_argument("--index", type=int, required=True)
+    node.add_argument("--laps", type=int, required=True)
+    node.add_argument("--warmup", type=int, default=20)
+    node.add_argument("--result", type=Path, default=None)
+    node.add_argument("--executor", default="events", help="node_support.EXECUTORS")
+    args = parser.parse_args(argv)
+    with contextlib.suppress(KeyboardInterrupt):
+        return ring_node(args.index, args.laps, args.warmup, args.result, args.executor)
+    return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
