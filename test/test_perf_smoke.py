@@ -36,6 +36,7 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         *("--realtime-duration", "2"),
         *("--core-steps", "200"),
         *("--fuzzy-calls", "50", "--skfuzzy-calls", "3"),
+        *("--batch-seeds", "1", "--batch-duration", "0.5", "--match-duration", "1"),
     ]
     result = subprocess.run(
         command, capture_output=True, text=True, timeout=600, env=dict(os.environ), check=False
@@ -91,3 +92,12 @@ def test_fuzzy_engines_agree(report: dict[str, Any]) -> None:
         assert fuzzy[kind]["outputs_equal"] is True
         assert fuzzy[kind]["max_difference_of_range"] <= fuzzy["tolerance_of_range"]
         assert finite(fuzzy[kind]["speedup"])
+
+
+def test_the_batch_engine_ran_the_matrix_and_matches_the_graph(report: dict[str, Any]) -> None:
+    batch = report["batch"]
+    assert batch["runs"] == 4 * 3 * 1
+    assert finite(report["batch_matrix_wall_s"]) and report["batch_matrix_wall_s"] > 0
+    assert batch["match"]["max_abs_diff"] <= 1e-9
+    assert batch["match"]["diagnosis_equal"]
+    assert report["batch_matches_ros"] is True

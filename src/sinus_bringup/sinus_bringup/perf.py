@@ -87,7 +87,10 @@ ANTECEDENT_SAMPLES = 401
 #: (test_fuzzy.py's tolerance for generic inputs: the engines' centroid discretisations
 #: differ by up to ~1e-5 of the range where a clip level meets no output sample).
 FUZZY_TOLERANCE = 5e-5
-SECTIONS = ("ring", "lockstep", "realtime", "core", "fuzzy")
+SECTIONS = ("ring", "lockstep", "realtime", "core", "fuzzy", "batch")
+#: The FDI and FTC benchmarks' matrix, as the batch section runs it.
+BATCH_SCENARIOS = ("normal", "actuator", "sensor", "actuator_sensor")
+BATCH_CONTROLLERS = ("flc", "oflc", "adaptive")
 
 #: The headline figures (dotted paths into perf.json) and their targets (None: none).
 FIGURES: dict[str, tuple[str, float] | None] = {
@@ -102,6 +105,8 @@ FIGURES: dict[str, tuple[str, float] | None] = {
     "core.core_step_cpu_us": None,
     "fuzzy_speedup_vs_skfuzzy": (">=", 100.0),
     "fuzzy.single.speedup": None,
+    "batch.batch_matrix_wall_s": ("<=", 60.0),
+    "batch.batch_matches_ros": ("==", 1),
 }
 
 
@@ -919,7 +924,97 @@ def markdown(report: Mapping[str, Any]) -> str:
             )
     elif fz:
         lines.append(f"- fuzzy: {fz['error']}")
+    bt = report.get("batch")
+    if bt:
+        m = bt["match"]
+        lines.append(
+            f"- batch engine: {bt['runs']} runs ({len(bt['scenarios'])} scenarios x "
+            f"{len(bt['controllers'])} controllers x {bt['seeds']} seeds x "
+            f"{_fmt(bt['duration_s'])} s at 500 Hz) in {_fmt(bt['batch_matrix_wall_s'])} s "
+            f"on {bt['jobs']} processes ({_fmt(bt['wall_s_per_run'])} s a run); against the "
+            f"lock-step graph ({m['scenario']}, {m['controller']}, seed {m['seed']}, "
+            f"{_fmt(m['duration_s'])} s): max difference {_fmt(m['max_abs_diff'])}, bit "
+            f"identical {m['all_bit_identical']}, diagnoses equal {m['diagnosis_equal']}"
+        )
     return "\n".join(lines) + "\n"
+
+
+def measure_batch(
+    out: Path,
+    seeds: int,
+    duration_s: float,
+    match_duration_s: float,
+    say: Callable[[str], None],
+) -> dict[str, Any]:
+    """The batch engine over the benchmarks' matrix on both cores (wall time), and one
+    lock-step graph run against the engine's run of the same scenario and seed."""
+    import shutil
+
+    from sinus_bringup import batch
+    from sinus_bringup.scenario import RunOptions, run_scenario
+
+    specs = [
+        batch.RunSpec(scenario=sc, controller=c, observer="ts_rflo", seed=k, duration_s=duration_s)
+        for sc in BATCH_SCENARIOS
+        for c in BATCH_CONTROLLERS
+        for k in range(seeds)
+    ]
+    jobs = batch.default_jobs()
+    done = [0]
+
+    def progress(_i: int, spec: Any, _result: Any) -> None:
+        done[0] += 1
+        if done[0] % 10 == 0 or done[0] == len(specs):
+            say(
+                f"batch {done[0]}/{len(specs)} ({spec.scenario} {spec.controller} seed {spec.seed})"
+            )
+
+    start = time.monotonic()
+    results = batch.run_many(specs, jobs, on_done=progress)
+    wall = time.monotonic() - start
+    tips = [r.summary.get("tip_error_mm", {}).get("mean") for r in results]
+    run_dir = out / "runs" / "batch_match"
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    say(f"graph run for the match ({match_duration_s:g} s, actuator_sensor, adaptive, seed 0)")
+    run_scenario(
+        RunOptions(
+            scenario="actuator_sensor",
+            controller="adaptive",
+            observer="ts_rflo",
+            duration_s=match_duration_s,
+            out=run_dir,
+            seed=0,
+            quiet=True,
+        )
+    )
+    engine = batch.run("actuator_sensor", "adaptive", "ts_rflo", 0, match_duration_s)
+    compared = batch.compare_with_bag(engine, run_dir / "bag")
+    diff = float(compared["max_abs_diff_all"])
+    matches = diff <= 1e-9 and bool(compared["diagnosis"]["equal"])
+    return {
+        "runs": len(specs),
+        "scenarios": list(BATCH_SCENARIOS),
+        "controllers": list(BATCH_CONTROLLERS),
+        "seeds": seeds,
+        "duration_s": duration_s,
+        "jobs": jobs,
+        "batch_matrix_wall_s": wall,
+        "wall_s_per_run": wall * jobs / max(1, len(specs)),
+        "tip_error_mean_mm_over_runs": float(np.mean([t for t in tips if t is not None])),
+        "match": {
+            "scenario": "actuator_sensor",
+            "controller": "adaptive",
+            "seed": 0,
+            "duration_s": match_duration_s,
+            "max_abs_diff": diff,
+            "all_bit_identical": bool(compared["all_bit_identical"]),
+            "diagnosis_equal": bool(compared["diagnosis"]["equal"]),
+            "graph_fallback_steps": compared.get("graph_fallback_steps"),
+        },
+        "batch_matches_ros": int(matches),
+        "load_1min_before": _load(),
+    }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -940,6 +1035,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--controller", default="adaptive", help="of the graph runs")
     parser.add_argument("--observer", default="ts_rflo", help="of the graph runs")
+    parser.add_argument(
+        "--batch-seeds", type=int, default=10, help="seeds of the batch matrix (default 10)"
+    )
+    parser.add_argument(
+        "--batch-duration", type=float, default=20.0, help="simulated s per batch run"
+    )
+    parser.add_argument(
+        "--match-duration", type=float, default=3.0, help="simulated s of the graph match run"
+    )
     parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
 
 
@@ -1013,6 +1117,16 @@ def benchmark_perf(args: argparse.Namespace) -> int:
             report["fuzzy"] = measure_fuzzy(args.fuzzy_calls, args.fuzzy_calls, args.skfuzzy_calls)
             batch = report["fuzzy"].get("batch_of_4")
             report["fuzzy_speedup_vs_skfuzzy"] = batch["speedup"] if batch else None
+        if "batch" not in skip:
+            say(
+                f"batch engine, {len(BATCH_SCENARIOS) * len(BATCH_CONTROLLERS) * args.batch_seeds}"
+                f" runs of {args.batch_duration:g} s on both cores"
+            )
+            report["batch"] = measure_batch(
+                out, args.batch_seeds, args.batch_duration, args.match_duration, say
+            )
+            report["batch_matrix_wall_s"] = report["batch"]["batch_matrix_wall_s"]
+            report["batch_matches_ros"] = bool(report["batch"]["batch_matches_ros"])
     except OrchestrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
