@@ -210,6 +210,9 @@ class DiagnosisConfig:
     rewind_steps: int = 100  # history kept to restart O_tau from before a detection
     baseline_s: float = 1.0  # time constant of the healthy fault-estimate baseline
     coupling_s: float = 0.3  # observer-only flags this soon after a torque-side event elsewhere
+    # ... unless both observers' output errors leap from quiet to this many thresholds in
+    # one step: coupled motion builds up over steps, an encoder's jump does not.
+    jump_factor: float = 5.0
     # O_tau's thresholds widen with recent jumps of the torque it is driven by, by this many
     # times the model's own response to them (input_gain): the identified model's torque
     # sensitivity is uncertain, and a torque step must not read as a sensor fault.
@@ -359,6 +362,8 @@ class DiagnosisCore:
         self.tau_prev: FloatArray | None = None
         self.torque_event_ns = np.full(N_JOINTS, -(2**62), dtype=np.int64)
         self.torque_flag_prev = np.zeros(N_JOINTS, dtype=bool)
+        self.flags_prev = np.zeros(N_JOINTS, dtype=np.int64)
+        self.reading_jump = np.zeros(N_JOINTS, dtype=bool)
         self.raw_torque_prev: FloatArray | None = None
 
     @property
@@ -475,6 +480,11 @@ class DiagnosisCore:
             (torque_flag != self.torque_flag_prev) | jump, t_ns, self.torque_event_ns
         )
         self.torque_flag_prev = torque_flag
+        leap = (abs_position >= cfg.jump_factor * th_position) & (
+            abs_sensor >= cfg.jump_factor * th_sensor
+        )
+        self.reading_jump = leap & (self.flags_prev == 0)
+        self.flags_prev = flags
         changed = self._decide(t_ns, flags)
 
         frozen = np.array([vd.level != OK for vd in self.verdicts])
@@ -558,7 +568,7 @@ class DiagnosisCore:
         (its torque channel rose or fell: a fault appearing or going) are that event's
         dynamic coupling (inertia, cables), not a fault of joint j: the torque channel is
         per motor and has no coupling, so a torque-side fault of j itself would raise it."""
-        if flags & FLAG_TORQUE:
+        if flags & FLAG_TORQUE or self.reading_jump[j]:
             return False
         window = self.config.coupling_s * 1e9
         others = [i for i in range(N_JOINTS) if i != j]

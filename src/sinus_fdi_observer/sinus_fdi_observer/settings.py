@@ -30,6 +30,7 @@ SHARED_KEYS = {
     "rewind_steps",
     "baseline_s",
     "coupling_s",
+    "jump_factor",
     "input_uncertainty",
     "input_memory_s",
     "observers",
@@ -169,6 +170,7 @@ def diagnosis_config(
         rewind_steps=int(_number(data, "rewind_steps", where, 100)),
         baseline_s=_number(data, "baseline_s", where, 1.0),
         coupling_s=_number(data, "coupling_s", where, 0.3),
+        jump_factor=_number(data, "jump_factor", where, 5.0),
         input_uncertainty=_number(data, "input_uncertainty", where, 5.0),
         input_memory_s=_number(data, "input_memory_s", where, 0.15),
     )

@@ -335,16 +335,22 @@ def test_realtime_pairer_uses_the_latest_command() -> None:
     assert len(out) == 1 and np.all(out[0][1] == 0.1)
 
 
-@pytest.mark.parametrize(("encoder_onset", "flagged"), [(302, False), (700, True)])
+@pytest.mark.parametrize(
+    ("encoder_onset", "bias", "flagged"),
+    [(302, 0.0015, False), (302, 0.01, True), (700, 0.0015, True), (700, 0.01, True)],
+)
 def test_observer_flags_right_after_a_torque_side_fault_elsewhere_count_as_coupling(
-    encoder_onset: int, flagged: bool
+    encoder_onset: int, bias: float, flagged: bool
 ) -> None:
     """The physical joints are coupled (inertia, cables), so a torque-side fault on one
     joint briefly disturbs the others' observers; those are not faults of their own.
-    The price: a second, encoder-only fault within coupling_s of the first goes unseen."""
+    Except a jump of the reading: both observers' errors leaping from quiet to
+    `jump_factor` (5) thresholds in one step is no coupled motion (0.01 here is ~20
+    thresholds). The price left: a small encoder-only fault (0.0015, ~3 thresholds)
+    within coupling_s of the first goes unseen."""
     core = DiagnosisCore(config("flo"), MODEL)
     data = simulate(
-        1000, onset=300, actuator=(2, 2e-4), encoder=(3, 0.01), encoder_onset=encoder_onset
+        1000, onset=300, actuator=(2, 2e-4), encoder=(3, bias), encoder_onset=encoder_onset
     )
     final = run_core(core, data)[-1].verdicts
     assert final[2].identified_as == "actuator"
