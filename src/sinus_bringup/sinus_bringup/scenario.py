@@ -101,7 +101,13 @@ def node_parameters(
 ) -> dict[str, dict[str, Any]]:
     """The parameters of every node, written to DIR/params.yaml and passed to the nodes."""
     lockstep = opts.mode == "lockstep"
-    common = {"use_sim_time": lockstep, "stats_dir": str(run_dir / "stats")}
+    # stop_flush_s: the nodes are stopped sources first and the recorder last, so each may
+    # wait longer than a lone node's 1.5 s for the recorder's acknowledgements.
+    common = {
+        "use_sim_time": lockstep,
+        "stats_dir": str(run_dir / "stats"),
+        "stop_flush_s": 5.0,
+    }
     return {
         "recorder": {**common, "bag_path": str(run_dir / "bag")},
         "plant": {

@@ -335,11 +335,13 @@ def test_plays_the_recorded_bytes_in_order_at_the_rate(
     assert listener.data(COMMAND) == [m.data for m in recorded(bag, COMMAND)]
     assert listener.spin_until(lambda: len(listener.got[graph.CLOCK.name]) == STEPS, 10.0)
     assert listener.data(graph.CLOCK.name) == [m.data for m in recorded(bag, graph.CLOCK.name)]
-    # The second half of the bag (0.5 s of bag time) takes 0.25 s at rate 2.
-    arrivals = [t for t, _ in listener.got[MEASURED]]
-    assert arrivals[-1] - arrivals[STEPS // 2] >= 0.8 * 0.25
     summary = player.stdout.strip().splitlines()[-1]
     assert summary.startswith("played 153 messages of 3 topics, 1.001 s of bag time in ")
+    # 1.001 s of bag time at rate 2 takes 0.5 s: the player paces on the monotonic clock,
+    # so a loaded machine can make it later, never sooner (arrival spacing at the
+    # listener can bunch up under load, so it is not what is judged).
+    took = float(summary.split(" in ")[1].split()[0])
+    assert took >= 0.5 * 1.001 * 0.98
 
 
 def test_clock_follows_the_bag_and_replaces_the_recorded_one(

@@ -44,6 +44,17 @@ class GraphNode(Node):
                 "(empty: none written). Set by the orchestration."
             ),
         )
+        self.declare_parameter(
+            "stop_flush_s",
+            1.5,
+            ParameterDescriptor(
+                description="At SIGINT/SIGTERM, wait at most this long in all for the "
+                "reliable subscribers to acknowledge what was published [s]. The default "
+                "keeps a stop within 2 s; the orchestration, which stops the recorder "
+                "last, gives more, so that a loaded machine loses nothing at stop.",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)],
+            ),
+        )
 
     def declare(
         self,
@@ -231,7 +242,7 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
             with contextlib.suppress(Exception):
                 executor.shutdown()
         if node is not None:
-            node.flush()
+            node.flush(float(node.get_parameter("stop_flush_s").value))
             node.write_stats()
             node.destroy_node()
         rclpy.try_shutdown()
