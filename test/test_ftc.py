@@ -85,10 +85,14 @@ def test_the_observer_was_killed_and_restarted_and_nothing_was_lost(
 def test_controller_warns_from_the_kill_and_is_ok_again_after_the_restart(
     killed_observer_run: tuple[Path, dict[str, Any]], recording: dict[str, Any]
 ) -> None:
+    kill_s = killed_observer_run[1]["interventions"][0]["at_s"]
     restart_s = killed_observer_run[1]["interventions"][1]["at_s"]
     levels = recording["levels"]
     first_warn = next(t for t, level, _ in levels if level == 1) * 1e-9
-    assert KILL_S <= first_warn <= KILL_S + 0.05
+    # at_s is when the orchestration saw the run reach T (it polls the recorder's counts);
+    # the loop runs on meanwhile, so the kill lands a little later in simulated time.
+    assert kill_s <= first_warn <= kill_s + 0.5
+    assert first_warn < restart_s
     assert all(level == 0 for t, level, _ in levels if t * 1e-9 < KILL_S)
     assert all(msg == STALE for _, level, msg in levels if level == 1)
     back = [t * 1e-9 for t, level, _ in levels if level == 0 and t * 1e-9 > first_warn]
