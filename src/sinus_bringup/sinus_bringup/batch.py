@@ -89,6 +89,7 @@ from sinus_bringup.fdi_score import (
     Recording,
     TruthFault,
     events_from_steps,
+    fault_lines,
     load_recording,
     score,
 )
@@ -804,15 +805,8 @@ def _print_summary(s: Mapping[str, Any], where: Path) -> None:
         f"  rms {tip['rms']:.3f}; {s['steps']} steps in {s['wall_time_s']:.1f} s; "
         f"wrote {where / 'summary.json'}"
     )
-    for fault in s["faults"]:
-        delay = fault["detection_delay_ms"]
-        print(
-            f"fault {fault['kind']} on {fault['joint']} at {fault['onset_s']:.3f} s: "
-            + ("not detected" if delay is None else f"detected after {delay:.0f} ms")
-            + f", identified as {fault['identified_as']} on {fault['identified_joint']}"
-            + (" (correct)" if fault["identified_correctly"] else " (wrong)")
-        )
-    print(f"false alarms: {s['false_alarms']}")
+    for line in fault_lines(s):
+        print(line)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,7 +21,7 @@ Rules (docs/architecture.md, "Scoring"):
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -336,3 +336,19 @@ def score(
         "false_alarms": len(false_alarms),
         "false_alarm_events": false_alarms,
     }
+
+
+def fault_lines(summary: Mapping[str, Any]) -> list[str]:
+    """One line per scored fault of a summary (`faults[]`), then its false alarms: what
+    the scenario, batch and reanalyze commands print."""
+    lines = []
+    for fault in summary["faults"]:
+        delay = fault["detection_delay_ms"]
+        lines.append(
+            f"fault {fault['kind']} on {fault['joint']} at {fault['onset_s']:.3f} s: "
+            + ("not detected" if delay is None else f"detected after {delay:.0f} ms")
+            + f", identified as {fault['identified_as']} on {fault['identified_joint']}"
+            + (" (correct)" if fault["identified_correctly"] else " (wrong)")
+        )
+    lines.append(f"false alarms: {summary['false_alarms']}")
+    return lines

@@ -58,6 +58,7 @@ from sinus_bringup.fdi_score import (
     Recording,
     estimates_from_steps,
     events_from_steps,
+    fault_lines,
     load_recording,
     score,
 )
@@ -460,15 +461,8 @@ def print_summary(summary: dict[str, Any], out: Path) -> None:
         f"observer {summary['observer']} ({summary['parameters']['source']}), "
         f"{summary['steps']} steps replayed"
     )
-    for fault in summary["faults"]:
-        delay = fault["detection_delay_ms"]
-        print(
-            f"fault {fault['kind']} on {fault['joint']} at {fault['onset_s']:.3f} s: "
-            + ("not detected" if delay is None else f"detected after {delay:.0f} ms")
-            + f", identified as {fault['identified_as']} on {fault['identified_joint']}"
-            + (" (correct)" if fault["identified_correctly"] else " (wrong)")
-        )
-    print(f"false alarms: {summary['false_alarms']}")
+    for line in fault_lines(summary):
+        print(line)
     print(
         f"recorded tip error [mm]: min {tip['min']:.3f}  mean {tip['mean']:.3f}  "
         f"max {tip['max']:.3f}  rms {tip['rms']:.3f}"

@@ -26,7 +26,7 @@ from sinus_robot_sim.joints import JOINT_NAMES
 from sinus_robot_sim.yaml_errors import describe
 
 from sinus_bringup import scenario_files
-from sinus_bringup.fdi_score import JointEvents, load_recording, score
+from sinus_bringup.fdi_score import JointEvents, fault_lines, load_recording, score
 from sinus_bringup.processes import (
     NodeProcess,
     OrchestrationError,
@@ -733,15 +733,8 @@ def main(argv: list[str] | None = None) -> int:
         f"tip error [mm]: min {tip['min']:.3f}  mean {tip['mean']:.3f}  max {tip['max']:.3f}"
         f"  rms {tip['rms']:.3f}; lost {summary['lost']}; bag {summary['bag']}"
     )
-    for fault in summary["faults"]:
-        delay = fault["detection_delay_ms"]
-        print(
-            f"fault {fault['kind']} on {fault['joint']} at {fault['onset_s']:.3f} s: "
-            + ("not detected" if delay is None else f"detected after {delay:.0f} ms")
-            + f", identified as {fault['identified_as']} on {fault['identified_joint']}"
-            + (" (correct)" if fault["identified_correctly"] else " (wrong)")
-        )
-    print(f"false alarms: {summary['false_alarms']}")
+    for line in fault_lines(summary):
+        print(line)
     return 0
 
 

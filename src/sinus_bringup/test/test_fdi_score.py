@@ -141,3 +141,32 @@ def test_benchmark_aggregate_counts_and_delays() -> None:
     assert out["false_alarms"] == 2 and out["normal_runs"] == 1
     assert out["false_alarms_all_runs"] == 3
     assert out["fault_estimate_rmse"] == pytest.approx(0.1)
+
+
+def test_fault_lines_say_when_and_as_what_each_fault_was_found() -> None:
+    from sinus_bringup.fdi_score import fault_lines
+
+    fault = {
+        "kind": "encoder_bias",
+        "joint": "deflection",
+        "onset_s": 1.0,
+        "detection_delay_ms": 2.0,
+        "identified_as": "sensor",
+        "identified_joint": "deflection",
+        "identified_correctly": True,
+    }
+    missed = {
+        **fault,
+        "detection_delay_ms": None,
+        "identified_as": None,
+        "identified_joint": None,
+        "identified_correctly": False,
+    }
+    lines = fault_lines({"faults": [fault, missed], "false_alarms": 1})
+    assert lines == [
+        "fault encoder_bias on deflection at 1.000 s: detected after 2 ms, identified as "
+        "sensor on deflection (correct)",
+        "fault encoder_bias on deflection at 1.000 s: not detected, identified as None on "
+        "None (wrong)",
+        "false alarms: 1",
+    ]
