@@ -77,7 +77,13 @@ def test_the_observer_was_killed_and_restarted_and_nothing_was_lost(
     summary = killed_observer_run[1]
     actions = [(i["node"], i["action"]) for i in summary["interventions"]]
     assert actions == [("diagnosis", "SIGKILL"), ("diagnosis", "restart")]
-    assert summary["interventions"][0]["at_s"] == pytest.approx(KILL_S, abs=0.05)
+    kill_s, restart_s = (i["at_s"] for i in summary["interventions"])
+    # In lock-step the loop does not wait for the orchestration, which acts when it sees the
+    # run reach T; how far past T that is depends on the machine's speed (0.056 s measured on
+    # a loaded CI runner), so the test asks for the order, not the exact time.
+    assert KILL_S <= kill_s < KILL_S + RESTART_AFTER_S
+    assert restart_s >= KILL_S + RESTART_AFTER_S
+    assert restart_s < DURATION_S
     assert summary["lost"] == 0
     assert summary["steps"] == round(DURATION_S * summary["rate_hz"])
 
