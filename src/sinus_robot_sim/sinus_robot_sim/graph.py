@@ -61,6 +61,13 @@ class Topic:
 
 
 MASTER_SETPOINT_JS = Topic("/master/setpoint_js", "sensor_msgs/msg/JointState", STREAM_QOS)
+# The master link's slave end: the bridge relays /master/setpoint_js here, with the
+# scenario's communication faults (delay, jitter, drops) applied; the controller reads this.
+# Real time: the master's messages as they arrive (their own stamps, some late, some
+# never). Lock-step: exactly one message per master tick, stamped with that tick; it
+# carries the newest setpoint the link delivered by then, and no positions or velocities
+# (joint names only) when the link delivered nothing new in that tick.
+SLAVE_SETPOINT_JS = Topic("/slave/setpoint_js", "sensor_msgs/msg/JointState", STREAM_QOS)
 MASTER_SETPOINT_CP = Topic("/master/setpoint_cp", "geometry_msgs/msg/PoseStamped", STREAM_QOS)
 PLANT_MEASURED_JS = Topic("/slave/plant/measured_js", "sensor_msgs/msg/JointState", STREAM_QOS)
 MEASURED_JS = Topic("/slave/measured_js", "sensor_msgs/msg/JointState", STREAM_QOS)
@@ -84,6 +91,7 @@ FTC_GAINS = Topic("/ftc/gains", "sensor_msgs/msg/JointState", STREAM_QOS)
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK,
     MASTER_SETPOINT_JS,
+    SLAVE_SETPOINT_JS,
     MASTER_SETPOINT_CP,
     PLANT_MEASURED_JS,
     MEASURED_JS,
@@ -107,3 +115,12 @@ PLANT_START_SERVICE = "/slave/plant/start"
 MASTER_START_SERVICE = "/master/start"
 
 BASE_FRAME = "slave_base"
+
+# Who may publish the streams that move the slave (node names, without namespace). Any
+# other publisher on them is an intruder: its messages are ignored and the slave holds.
+EXPECTED_PUBLISHERS: dict[str, tuple[str, ...]] = {
+    MASTER_SETPOINT_JS.name: ("master",),
+    SLAVE_SETPOINT_JS.name: ("bridge",),
+    SERVO_JF.name: ("controller",),
+    PLANT_SERVO_JF.name: ("bridge",),
+}
