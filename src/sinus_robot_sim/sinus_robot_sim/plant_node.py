@@ -4,28 +4,68 @@ Lock-step (use_sim_time true): the plant owns /clock. It publishes step 0 when t
 orchestration calls /slave/plant/start, and each later step only once the command stamped
 for the current step has arrived on /slave/plant/servo_jf. Real-time: it steps on a wall
 timer with the latest command, braking when commands stop.
+
+Fail safe (the slave holds still when in doubt, and says why on /diagnostics):
+
+- Every command passes an `InputGate` (four finite efforts within twice the nominal
+  torque limit, stamp in order and near the plant's clock). A bad one is dropped,
+  counted and never applied (`plant: input`). Lock-step: a bad message stamped with the
+  step the plant waits on is that step's command, so the step is braked at once. The
+  gate's order check never looks past the awaited step, so no message, however stamped,
+  can make the plant refuse the real command for its step.
+- Command watchdog (`plant: commands` STALE "no commands for N ms (limit L ms):
+  braking", OK again by itself). Real time: brake while no good command came for
+  `command_timeout_s` (and until the first one). Lock-step, from the first command on:
+  when the command for the awaited step has not come `lockstep_command_wait_s` of WALL
+  time after the state went out (a steady-clock timer), that step is braked, and the
+  plant goes on braking one step per period of wall time, so /clock advances at real
+  time and the graph is not flooded. A command for the current step is applied at once
+  and ends it; any other good command (a late one, from a controller catching up) shows
+  its sender alive: the braking stops and the plant waits for the current step's
+  command again, as long as commands keep coming.
+- Intruders: another node than the bridge publishing on /slave/plant/servo_jf, or than
+  the controller on /slave/servo_jf (polled every `intruder_poll_s` of wall time). While
+  one publishes, every command is ignored (a subscriber cannot tell messages apart by
+  publisher) and the plant brakes (lock-step: each awaited step is braked when its
+  command arrives, so the pace stays); `plant: commands` is ERROR naming the node, with
+  `detected_wall_time` (time.time() when first seen).
+
+/diagnostics: `plant: commands` and `plant: input`, at once on a change of level and
+every `diagnostics_period_s` of the plant's time (stamped with it: in lock-step the stamp
+of the last step taken, published before the next state). In a healthy lock-step run
+everything the plant publishes is a function of the seed alone.
 """
 
 from __future__ import annotations
 
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from sinus_robot_sim import graph
+from sinus_robot_sim import graph, safety
 from sinus_robot_sim.conversions import (
     MessageError,
     backbone_markers,
+    diagnostic_status,
     joint_state,
-    joint_vector,
     pose_stamped,
     stamp_ns,
     time_msg,
 )
 from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.input_checks import InputGate, PhysicalRange, counts
 from sinus_robot_sim.joints import N_JOINTS, ConfigError
 from sinus_robot_sim.kinematics import joint_frames, tip_pose
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
@@ -45,9 +85,31 @@ def default_plant_file() -> str:
     return str(default_plant_path())
 
 
+#: The command streams that reach the plant and who alone may publish on them.
+WATCHED_TOPICS = (graph.PLANT_SERVO_JF.name, graph.SERVO_JF.name)
+COMMANDS_STATUS = "plant: commands"
+INPUT_STATUS = "plant: input"
+
+
+#: What the ROS graph reports for an endpoint whose node discovery has not named yet.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+def named_publishers(query: safety.PublisherQuery) -> safety.PublisherQuery:
+    """`query` without the publishers whose node is not named yet. Discovery tells an
+    endpoint before its node (for a moment at start-up, or when a node restarts), and such
+    a publisher is usually the expected one: taking it for an intruder would brake a
+    healthy run. A real intruder is named, and caught, at a later poll."""
+
+    def query_named(topic: str) -> list[str]:
+        return [n for n in query(topic) if UNKNOWN_NODE not in n]
+
+    return query_named
+
+
 class PlantNode(GraphNode):
-    def __init__(self) -> None:
-        super().__init__("plant")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("plant", **kwargs)
         rate_hz = self.declare(
             "rate_hz", 500.0, "Control and publishing rate [Hz].", low=10.0, high=5000.0
         )
@@ -101,9 +163,36 @@ class PlantNode(GraphNode):
         self.command_timeout_s = self.declare(
             "command_timeout_s",
             0.030,
-            "Real-time mode: brake when no command arrived for this long [s].",
+            "Real-time mode: brake when no good command arrived for this long [s].",
             low=0.001,
             high=10.0,
+        )
+        # Lock-step results must not depend on machine load, so this wait is long: it
+        # catches a controller or bridge that stopped, not one that is a little slow.
+        self.lockstep_wait_s = self.declare(
+            "lockstep_command_wait_s",
+            2.0,
+            "Lock-step: brake the step whose command has not arrived this long after its "
+            "state was published, then go on braking at real time until commands come "
+            "back [s of wall time].",
+            low=0.001,
+            high=60.0,
+        )
+        intruder_poll_s = self.declare(
+            "intruder_poll_s",
+            0.2,
+            "Look for other publishers on /slave/plant/servo_jf and /slave/servo_jf this "
+            "often [s of wall time].",
+            low=0.01,
+            high=60.0,
+        )
+        self.diagnostics_period_s = self.declare(
+            "diagnostics_period_s",
+            1.0,
+            "Publish /diagnostics at least this often [s of the plant's time] (and at once "
+            "on a change of level).",
+            low=0.001,
+            high=3600.0,
         )
 
         if (
@@ -131,21 +220,66 @@ class PlantNode(GraphNode):
         )
         self.dt_ns = step_period_ns(rate_hz)
         self.step_index = 0
+        # The motor torque applied in the last step (zero when braked): what the joint
+        # torque sensor measures. Real time: `command` is the latest good command.
         self.tau = np.zeros(N_JOINTS)
+        self.command = np.zeros(N_JOINTS)
+        self.got_command = False
         self.started = False
         self.done = False
+
+        # Fail safe. The clocks and the graph query are attributes, so tests can replace
+        # them: wall_clock (steady, s) paces lock-step braking, intruder_clock (s since
+        # the epoch) dates detections, clock_ns is the node's clock in real time.
+        self.wall_clock: Callable[[], float] = time.monotonic
+        self.intruder_clock: Callable[[], float] = time.time
+        self.clock_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
+        self.publisher_query: safety.PublisherQuery = named_publishers(safety.publisher_names(self))
+        self.gate = InputGate(
+            graph.PLANT_SERVO_JF.name,
+            ("effort",),
+            PhysicalRange.of_slave(
+                nominal.limits.lower.tolist(),
+                nominal.limits.upper.tolist(),
+                nominal.torque_limit.tolist(),
+            ),
+        )
+        timeout_s = self.lockstep_wait_s if self.lockstep() else self.command_timeout_s
+        self.watchdog = safety.Watchdog("commands", round(timeout_s * 1e9))
+        self.intruder_watches = [
+            safety.IntruderWatch(topic, graph.EXPECTED_PUBLISHERS[topic])
+            for topic in WATCHED_TOPICS
+        ]
+        self.first_seen: dict[str, float] = {}  # intruder -> intruder_clock() when seen
+        self.pacing = False  # lock-step: braking one step per period of wall time
+        self.braked_steps = 0
+        self.ignored_commands = 0  # good commands ignored while an intruder publishes
+        self.diag_period_ns = round(self.diagnostics_period_s * 1e9)
+        self.next_diagnostics_ns = 0
+        self.last_diagnostics_key: tuple[object, ...] | None = None
 
         self.pub_js = self.counted_publisher(graph.PLANT_MEASURED_JS, JointState)
         self.pub_cp = self.counted_publisher(graph.PLANT_MEASURED_CP, PoseStamped)
         self.pub_backbone = self.counted_publisher(graph.PLANT_BACKBONE, MarkerArray)
+        self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
         self.create_subscription(
             JointState, graph.PLANT_SERVO_JF.name, self.on_command, graph.PLANT_SERVO_JF.qos
         )
         self.create_service(Trigger, graph.PLANT_START_SERVICE, self.on_start)
+        # Wall-clock timers: /clock stands still while the plant waits for a command.
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(float(intruder_poll_s), self.poll_intruders, clock=steady)
         if self.lockstep():
             self.pub_clock = self.counted_publisher(graph.CLOCK, Clock)
+            self.create_timer(
+                min(0.05, max(0.001, self.lockstep_wait_s / 10.0)),
+                self.check_commands,
+                clock=steady,
+            )
+            self.pace_timer = self.create_timer(
+                self.dt_ns * 1e-9, self.on_pace, clock=steady, autostart=False
+            )
         else:
-            self.last_command_ns = 0
             self.timer = self.create_timer(self.dt_ns * 1e-9, self.on_timer, autostart=False)
         self.get_logger().info(
             f"plant ready: {'lock-step' if self.lockstep() else 'real-time'} at "
@@ -156,43 +290,189 @@ class PlantNode(GraphNode):
     def t_ns(self) -> int:
         return self.step_index * self.dt_ns
 
+    def wall_ns(self) -> int:
+        return round(self.wall_clock() * 1e9)
+
+    @property
+    def intruded(self) -> bool:
+        return any(w.intruders for w in self.intruder_watches)
+
     def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.started:
             self.started = True
             if self.lockstep():
+                # The watchdog is armed by the first command, not here: how long the ring
+                # takes to carry step 0 round depends on discovery and load (seconds on a
+                # loaded machine), and a brake there would change a healthy run. Before
+                # the first command the slave has not moved, and lock-step time stands
+                # still until it comes.
                 self.publish_state()
+                self.update_diagnostics()
             else:
+                self.watchdog.feed(self.clock_ns())
                 self.timer.reset()
+                self.update_diagnostics(self.clock_ns())
         response.success = True
         response.message = f"stepping from t={self.t_ns * 1e-9:.3f} s"
         return response
 
+    # --- commands -------------------------------------------------------------------------
+
     def on_command(self, msg: JointState) -> None:
+        topic = graph.PLANT_SERVO_JF.name
+        lockstep = self.lockstep()
+        stamp = self._readable_stamp(msg)
+        now_ns: int | None
+        if lockstep:
+            # Step k waits for the command stamped k: the order check starts after the
+            # step before it, whatever was accepted so far (a message stamped ahead, sent
+            # by an intruder or a broken node, must not make the real command look old).
+            before = self.t_ns - self.dt_ns
+            if self.gate.last_ns is not None and self.gate.last_ns > before:
+                self.gate.last_ns = before if before >= 0 else None
+            # A command stamped before the awaited step is never applied, so its age does
+            # not matter: a controller catching up after braking (or a restart) is late,
+            # not wrong. Stamps from the awaited step on are checked against the clock.
+            now_ns = self.t_ns if stamp is None or stamp >= self.t_ns else None
+        else:
+            now_ns = self.clock_ns()
         try:
-            tau = joint_vector(msg, "effort", graph.PLANT_SERVO_JF.name)
+            t, values = self.gate.accept(msg, now_ns)
         except MessageError as exc:
-            self.dropped[graph.PLANT_SERVO_JF.name] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self.dropped[topic] += 1
+            self.get_logger().warning(f"{exc}: dropped", throttle_duration_sec=1.0)
+            if lockstep and self.stepping() and stamp == self.t_ns:
+                self.advance(None)  # the command for this step is bad: brake it
+            else:
+                self.update_diagnostics(None if lockstep else now_ns)
             return
-        if not self.lockstep():
+        tau = values["effort"]
+        if not lockstep:
+            if self.intruded:
+                self.ignored_commands += 1
+                return
+            self.command = tau
+            self.got_command = True
+            if self.watchdog.feed(self.clock_ns()):
+                self.get_logger().info("commands are back")
+            return
+        if not self.stepping():
+            return
+        if t != self.t_ns:
+            # Not the command for the step the plant waits on. A late one still shows its
+            # sender alive (catching up): stop braking and wait for the current step's as
+            # long as commands keep coming; lock-step time stands still meanwhile.
+            if not self.intruded:
+                self.stop_pacing()
+                if self.watchdog.feed(self.wall_ns()):
+                    self.get_logger().info("commands are back (late): waiting for the current step")
+                    self.update_diagnostics()
+            return
+        if self.intruded:
+            self.ignored_commands += 1
+            self.advance(None)
+        else:
+            self.advance(tau)
+
+    @staticmethod
+    def _readable_stamp(msg: Any) -> int | None:
+        try:
+            return stamp_ns(msg.header.stamp)
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            return None
+
+    def stepping(self) -> bool:
+        """Lock-step: the plant waits for a command (started and not done)."""
+        return self.started and not self.done
+
+    def advance(self, tau: np.ndarray | None, *, paced: bool = False) -> None:
+        """Lock-step: one step under `tau`, or braked (None); then publish the next state.
+
+        `paced`: a braking step of the wall-clock pace (commands silent), which does not
+        restart the wait for a command.
+        """
+        if tau is None:
+            self.plant.step(np.zeros(N_JOINTS), self.dt_ns * 1e-9, brake=True)
+            self.tau = np.zeros(N_JOINTS)
+            self.braked_steps += 1
+        else:
+            self.plant.step(tau, self.dt_ns * 1e-9)
             self.tau = tau
-            self.last_command_ns = self.get_clock().now().nanoseconds
-            return
-        if not self.started or self.done or stamp_ns(msg.header.stamp) != self.t_ns:
-            return  # not the command for the step the plant waits on
-        self.plant.step(tau, self.dt_ns * 1e-9)
-        self.tau = tau
         self.step_index += 1
         if self.duration_s > 0.0 and self.t_ns >= round(self.duration_s * 1e9):
             self.done = True
+        if not paced or self.done:
+            self.stop_pacing()
+        if not paced and self.watchdog.feed(self.wall_ns()):
+            self.get_logger().info("commands are back")  # the wait restarts from here
+        # The statuses of the step just taken go out before the next state, so nothing
+        # another node stamps earlier can follow them on /diagnostics.
+        self.update_diagnostics()
         self.publish_state()
 
+    def check_commands(self) -> None:
+        """Lock-step, steady-clock timer: brake a step whose command is overdue."""
+        if not self.stepping() or self.pacing:
+            return
+        if self.watchdog.check(self.wall_ns()):
+            self.get_logger().warning(
+                f"{self.watchdog.message(self.wall_ns())}: braking", throttle_duration_sec=1.0
+            )
+            self.pacing = True
+            self.pace_timer.reset()
+            self.advance(None, paced=True)
+
+    def on_pace(self) -> None:
+        """Lock-step, one period of wall time while commands are silent: brake a step."""
+        if not self.pacing or not self.stepping():
+            self.stop_pacing()
+            return
+        self.advance(None, paced=True)
+
+    def stop_pacing(self) -> None:
+        if self.pacing:
+            self.pacing = False
+            self.pace_timer.cancel()
+
     def on_timer(self) -> None:
-        now_ns = self.get_clock().now().nanoseconds
-        stale = now_ns - self.last_command_ns > self.command_timeout_s * 1e9
-        self.plant.step(np.zeros(N_JOINTS) if stale else self.tau, self.dt_ns * 1e-9, brake=stale)
+        """Real time: one step with the latest command, braked without a fresh one."""
+        now_ns = self.clock_ns()
+        stale = self.watchdog.check(now_ns) or not self.got_command
+        if stale or self.intruded:
+            self.plant.step(np.zeros(N_JOINTS), self.dt_ns * 1e-9, brake=True)
+            self.tau = np.zeros(N_JOINTS)
+            self.braked_steps += 1
+        else:
+            self.plant.step(self.command, self.dt_ns * 1e-9)
+            self.tau = self.command
         self.step_index += 1
         self.publish_state(now_ns)
+        self.update_diagnostics(now_ns)
+
+    # --- intruders ------------------------------------------------------------------------
+
+    def poll_intruders(self) -> None:
+        """Steady-clock timer: who else publishes on the command streams?"""
+        now = self.intruder_clock()
+        before = {n for w in self.intruder_watches for n in w.intruders}
+        for watch in self.intruder_watches:
+            watch.poll(self.publisher_query, round(now * 1e9))
+        current = {n for w in self.intruder_watches for n in w.intruders}
+        if current - before:
+            self.got_command = False  # real time: afterwards, only a fresh command moves
+        for name in sorted(current - before):
+            self.first_seen[name] = now
+            self.get_logger().error(
+                f"intruder {name} publishing on the slave's commands: ignoring all "
+                "commands, braking"
+            )
+        for name in sorted(before - current):
+            self.first_seen.pop(name, None)
+            self.get_logger().warning(f"intruder {name} gone: commands accepted again")
+        if current != before:
+            self.update_diagnostics(None if self.lockstep() else self.clock_ns())
+
+    # --- state and diagnostics ------------------------------------------------------------
 
     def publish_state(self, t_ns: int | None = None) -> None:
         t = self.t_ns if t_ns is None else t_ns
@@ -204,6 +484,95 @@ class PlantNode(GraphNode):
         self.pub_cp(pose_stamped(t, tip_pose(q), graph.BASE_FRAME))
         if self.step_index % self.backbone_every == 0:
             self.pub_backbone(backbone_markers(t, joint_frames(q), graph.BASE_FRAME))
+
+    def commands_level(self) -> int:
+        if self.intruded:
+            return safety.ERROR
+        return safety.STALE if self.watchdog.tripped else safety.OK
+
+    def commands_status(self, now_ns: int) -> tuple[int, str, dict[str, object]]:
+        """`plant: commands`: ERROR (intruder) before STALE (silence) before OK. Its
+        values depend on the wall clock only when it is not OK, so a healthy lock-step
+        run publishes the same statuses every time."""
+        watches = self.intruder_watches
+        values: dict[str, object] = {
+            "mode": "lockstep" if self.lockstep() else "realtime",
+            "timeout_ms": self.watchdog.timeout_ns * 1e-6,
+            "trips": self.watchdog.trips,
+            "braked_steps": self.braked_steps,
+            "ignored_commands": self.ignored_commands,
+            "watched": ", ".join(w.topic for w in watches),
+            "intruders": ", ".join(n for w in watches for n in w.intruders),
+            "ever_seen": ", ".join(n for w in watches for n in w.history),
+            "detections": sum(w.detections for w in watches),
+        }
+        intruding = [w for w in watches if w.intruders]
+        if intruding:
+            seen = [
+                self.first_seen[n] for w in intruding for n in w.intruders if n in self.first_seen
+            ]
+            values["detected_wall_time"] = min(seen) if seen else ""
+            text = "; ".join(
+                f"intruder on {w.topic}: {', '.join(w.intruders)} "
+                f"(expected {', '.join(w.expected)})"
+                for w in intruding
+            )
+            return safety.ERROR, f"{text}: commands ignored, braking", values
+        if self.watchdog.tripped:
+            _, text, watchdog_values = safety.status_of_watchdog(self.watchdog, now_ns)
+            values.update(watchdog_values)
+            return safety.STALE, f"{text}: braking", values
+        return safety.OK, "applying commands", values
+
+    def update_diagnostics(self, t_ns: int | None = None) -> None:
+        """Publish the statuses on a change of level, or when the period is due, stamped
+        with the plant's time: lock-step, the stamp of the last step taken (0 before the
+        first), which every other node has reached already, so /diagnostics stays in
+        stamp order; real time passes the node's clock as t_ns."""
+        if not self.started:
+            return
+        t = max(0, self.t_ns - self.dt_ns) if t_ns is None else t_ns
+        watches = self.intruder_watches
+        key = (
+            self.commands_level(),
+            safety.WARN if self.gate.dropped else safety.OK,
+            tuple(n for w in watches for n in w.intruders),
+        )
+        if key == self.last_diagnostics_key and t < self.next_diagnostics_ns:
+            return
+        self.last_diagnostics_key = key
+        self.next_diagnostics_ns = t + self.diag_period_ns
+        silence_now = self.wall_ns() if self.lockstep() else t
+        array = DiagnosticArray()
+        array.header.stamp = time_msg(t)
+        for name, (level, message, values) in (
+            (COMMANDS_STATUS, self.commands_status(silence_now)),
+            (INPUT_STATUS, safety.status_of_gates([self.gate])),
+        ):
+            array.status.append(diagnostic_status(name, "plant", level, message, values))
+        self.pub_diag(array)
+
+    def write_stats(self) -> None:
+        """The counts of GraphNode, plus the gate's drops by reason and the braking."""
+        super().write_stats()
+        directory = str(self.get_parameter("stats_dir").value)
+        if not directory:
+            return
+        path = Path(directory) / f"{self.get_name()}.json"
+        try:
+            data = json.loads(path.read_text())
+            data.update(
+                {
+                    "rejected": {self.gate.topic: counts([self.gate])},
+                    "braked_steps": self.braked_steps,
+                    "ignored_commands": self.ignored_commands,
+                    "watchdog_trips": self.watchdog.trips,
+                    "intruders_seen": [n for w in self.intruder_watches for n in w.history],
+                }
+            )
+            path.write_text(json.dumps(data, indent=2, sort_keys=True))
+        except (OSError, ValueError) as exc:
+            print(f"error: cannot add the safety counts to {path}: {exc}", flush=True)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,516 @@
+"""The plant node fails safe: the command gate, the command watchdog, intruders, and what
+it says on /diagnostics.
+
+Most tests call the node's callbacks directly, with its publishers replaced by lists and
+its clocks and graph query by fakes (exact, no DDS timing); the node's plant is compared
+with a twin built from the same seed (`seeded_slave`), stepped by hand. Two tests spin the
+node with rclpy in a domain of its own: a real second publisher is found by the node's own
+graph query, and the lock-step brake pace runs on the real steady-clock timers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from numpy.testing import assert_array_equal
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from sinus_robot_sim.conversions import joint_state, stamp_ns
+from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.plant_node import (
+    COMMANDS_STATUS,
+    INPUT_STATUS,
+    PlantNode,
+    named_publishers,
+)
+from sinus_robot_sim.slave import default_plant_path, seeded_slave
+from std_srvs.srv import Trigger
+
+from sinus_bringup import processes
+from sinus_robot_sim import graph
+
+DT_NS = 2_000_000  # 500 Hz
+DT = DT_NS * 1e-9
+SEED = 3
+TAU = np.array([0.004, -0.001, 0.0015, 0.0005])
+TAU2 = np.array([-0.002, 0.0005, 0.001, -0.0003])
+NAN = np.array([0.0, math.nan, 0.0, 0.0])
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+HEALTHY = {
+    graph.PLANT_SERVO_JF.name: ["/bridge"],
+    graph.SERVO_JF.name: ["/controller"],
+}
+
+
+@pytest.fixture(scope="module")
+def domain() -> Iterator[int]:
+    with processes.isolated_domain() as domain_id:
+        yield domain_id
+
+
+@pytest.fixture
+def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    yield ctx
+    ctx.try_shutdown()
+
+
+class Twin:
+    """The slave the node should be simulating, stepped by hand (same seed)."""
+
+    def __init__(self) -> None:
+        self.plant, self.noise = seeded_slave(load_plant_params(default_plant_path()), SEED)
+
+    def step(self, tau: np.ndarray | None) -> None:
+        if tau is None:
+            self.plant.step(np.zeros(4), DT, brake=True)
+        else:
+            self.plant.step(tau, DT)
+
+
+class Captured:
+    """A plant node whose publishers append to lists; fake clocks and graph."""
+
+    def __init__(self, context: Any, *, capture: bool = True, **params: Any) -> None:
+        params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
+        params.setdefault("seed", SEED)
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.node = PlantNode(context=context, parameter_overrides=overrides)
+        self.lockstep = bool(params["use_sim_time"])
+        self.states: list[JointState] = []
+        self.clock: list[Any] = []
+        self.diagnostics: list[Any] = []
+        self.order: list[tuple[str, int]] = []  # (topic, stamp) in publishing order
+        sinks = [("pub_js", self.states), ("pub_diag", self.diagnostics)]
+        if self.lockstep:
+            sinks.append(("pub_clock", self.clock))
+        for attr, sink in sinks:
+            setattr(self.node, attr, self._sink(attr, sink))
+        self.node.pub_cp = lambda _msg: None
+        self.node.pub_backbone = lambda _msg: None
+        if capture:
+            self.wall = 100.0  # steady clock [s]
+            self.epoch = 1_700_000_000.0  # time.time() [s]
+            self.now_ns = 5_000_000_000  # real time: the node's clock [ns]
+            self.graph = {k: list(v) for k, v in HEALTHY.items()}
+            self.node.wall_clock = lambda: self.wall
+            self.node.intruder_clock = lambda: self.epoch
+            self.node.clock_ns = lambda: self.now_ns
+            self.node.publisher_query = lambda topic: list(self.graph.get(topic, []))
+
+    def _sink(self, name: str, sink: list[Any]) -> Any:
+        def publish(msg: Any) -> None:
+            sink.append(msg)
+            self.order.append(
+                (name, stamp_ns(msg.clock if name == "pub_clock" else msg.header.stamp))
+            )
+
+        return publish
+
+    def start(self) -> None:
+        response = self.node.on_start(Trigger.Request(), Trigger.Response())
+        assert response.success
+
+    def command(self, k: int, tau: np.ndarray = TAU) -> None:
+        self.node.on_command(joint_state(k * DT_NS, effort=tau))
+
+    def status(self, name: str, index: int = -1) -> tuple[int, str, dict[str, str]]:
+        status = next(s for s in self.diagnostics[index].status if s.name == name)
+        return status.level[0], status.message, {kv.key: kv.value for kv in status.values}
+
+    def close(self) -> None:
+        self.node.destroy_node()
+
+
+def test_the_safety_parameters_are_declared_with_ranges(context: Any) -> None:
+    cap = Captured(context)
+    expected = {
+        "command_timeout_s": (0.030, 0.001, 10.0),
+        "lockstep_command_wait_s": (2.0, 0.001, 60.0),
+        "intruder_poll_s": (0.2, 0.01, 60.0),
+        "diagnostics_period_s": (1.0, 0.001, 3600.0),
+    }
+    for name, (default, low, high) in expected.items():
+        assert cap.node.get_parameter(name).value == pytest.approx(default), name
+        descriptor = cap.node.describe_parameter(name)
+        assert descriptor.description, name
+        (span,) = descriptor.floating_point_range
+        assert (span.from_value, span.to_value) == (low, high), name
+    cap.close()
+
+
+def test_a_healthy_lockstep_loop_is_the_plant_core_bit_for_bit(context: Any) -> None:
+    cap = Captured(context, diagnostics_period_s=0.01)
+    twin = Twin()
+    cap.start()
+    torques = [TAU * (1 + 0.1 * k) * (-1) ** k for k in range(12)]
+    for k, tau in enumerate(torques):
+        cap.command(k, tau)
+    expected = []
+    applied = np.zeros(4)
+    for k in range(len(torques) + 1):
+        q, qd, effort = twin.noise.measure(twin.plant.q, twin.plant.qd, applied)
+        expected.append((k * DT_NS, q, qd, effort))
+        if k < len(torques):
+            twin.step(torques[k])
+            applied = torques[k]
+    assert len(cap.states) == len(expected)
+    for msg, (t, q, qd, effort) in zip(cap.states, expected, strict=True):
+        assert stamp_ns(msg.header.stamp) == t
+        assert_array_equal(msg.position, q)
+        assert_array_equal(msg.velocity, qd)
+        assert_array_equal(msg.effort, effort)
+    assert [stamp_ns(c.clock) for c in cap.clock] == [k * DT_NS for k in range(13)]
+    # at start, then every 10 ms (5 steps) of the plant's time, stamped with the step
+    # taken; all OK, nothing braked
+    assert [stamp_ns(d.header.stamp) for d in cap.diagnostics] == [0, 10_000_000, 20_000_000]
+    for i in range(3):
+        level, message, values = cap.status(COMMANDS_STATUS, i)
+        assert (level, message) == (OK, "applying commands")
+        assert values["braked_steps"] == "0" and "silence_ms" not in values
+        assert cap.status(INPUT_STATUS, i)[0] == OK
+    assert cap.status(INPUT_STATUS)[2]["accepted"] == "11"  # commands 0..10
+    # each status goes out before the next state: nothing the others stamp can be older
+    for stamp in (10_000_000, 20_000_000):
+        i = cap.order.index(("pub_diag", stamp))
+        assert cap.order[i - 1] == ("pub_js", stamp) and cap.order[i + 1][1] == stamp + DT_NS
+    assert cap.node.dropped == {}
+    cap.close()
+
+
+def test_a_nan_command_for_another_step_is_dropped_and_not_applied(context: Any) -> None:
+    cap = Captured(context)
+    twin = Twin()
+    cap.start()
+    cap.command(1, NAN)  # not the step the plant waits on (0): no step at all
+    assert cap.node.step_index == 0 and len(cap.states) == 1
+    assert cap.node.dropped[graph.PLANT_SERVO_JF.name] == 1
+    assert cap.node.gate.rejected["malformed"] == 1
+    level, message, values = cap.status(INPUT_STATUS)  # published at once: level changed
+    assert level == WARN and "non-finite" in message
+    assert values["dropped_malformed"] == "1"
+    assert cap.status(COMMANDS_STATUS)[0] == OK
+    cap.command(0, TAU)
+    twin.step(TAU)
+    assert cap.node.step_index == 1
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert_array_equal(cap.node.plant.qd, twin.plant.qd)
+    cap.close()
+
+
+def test_a_bad_command_for_the_awaited_step_brakes_that_step(context: Any) -> None:
+    cap = Captured(context)
+    twin = Twin()
+    cap.start()
+    cap.command(0, TAU)
+    twin.step(TAU)
+    cap.command(1, np.array([100.0, 0.0, 0.0, 0.0]))  # 100 N*m: out of range, for step 1
+    twin.step(None)
+    assert cap.node.step_index == 2  # braked at once, and step 2 published
+    assert [stamp_ns(m.header.stamp) for m in cap.states] == [0, DT_NS, 2 * DT_NS]
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert_array_equal(cap.node.plant.qd, twin.plant.qd)
+    assert_array_equal(cap.node.tau, np.zeros(4))  # the torque sensor sees no motor torque
+    assert cap.node.braked_steps == 1
+    assert cap.node.gate.rejected["out_of_range"] == 1
+    # the real command for step 1, coming after the bad one, is too late: not applied
+    cap.command(1, TAU2)
+    assert cap.node.step_index == 2
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    cap.command(2, TAU2)
+    twin.step(TAU2)
+    assert cap.node.step_index == 3
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    level, _, values = cap.status(COMMANDS_STATUS)
+    assert level == OK and values["braked_steps"] == "1"
+    assert cap.status(INPUT_STATUS)[2]["dropped"] == "1"
+    cap.close()
+
+
+def test_no_stamp_can_make_the_real_command_look_old(context: Any) -> None:
+    cap = Captured(context)
+    twin = Twin()
+    cap.start()
+    cap.command(0, TAU)
+    twin.step(TAU)
+    cap.command(40, TAU2)  # a good message stamped far ahead: accepted, never applied
+    assert cap.node.step_index == 1
+    cap.command(1, TAU)  # the real command for step 1 is still taken
+    twin.step(TAU)
+    assert cap.node.step_index == 2
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert cap.node.gate.dropped == 0
+    cap.close()
+
+
+def test_realtime_a_bad_command_never_reaches_the_plant(context: Any) -> None:
+    cap = Captured(context, use_sim_time=False)
+    twin = Twin()
+    cap.start()
+    cap.now_ns += 1_000_000
+    cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
+    cap.now_ns += 1_000_000
+    cap.node.on_command(joint_state(cap.now_ns, effort=NAN))
+    cap.node.on_command(joint_state(cap.now_ns + 10**9, effort=TAU2))  # 1 s in the future
+    cap.node.on_timer()
+    twin.step(TAU)  # the last good command, not the NaN nor the future one
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert_array_equal(cap.node.plant.qd, twin.plant.qd)
+    assert cap.node.dropped[graph.PLANT_SERVO_JF.name] == 2
+    assert dict(cap.node.gate.rejected) == {"malformed": 1, "stale_or_future": 1}
+    assert cap.status(INPUT_STATUS)[0] == WARN
+    assert cap.status(COMMANDS_STATUS)[0] == OK
+    cap.close()
+
+
+def test_lockstep_silence_brakes_paced_at_real_time_then_commands_take_over(
+    context: Any,
+) -> None:
+    cap = Captured(context, lockstep_command_wait_s=1.0)
+    twin = Twin()
+    cap.start()
+    cap.wall += 30.0
+    cap.node.check_commands()
+    assert cap.node.step_index == 0  # before the first command nothing is expected yet
+    assert cap.status(COMMANDS_STATUS)[0] == OK
+    cap.command(0, TAU)
+    twin.step(TAU)
+    cap.wall += 0.5
+    cap.node.check_commands()
+    assert cap.node.step_index == 1 and not cap.node.pacing  # still waiting
+    cap.wall += 0.515625
+    cap.node.check_commands()  # 1.0156 s after step 1 went out: brake step 1 at once
+    twin.step(None)
+    assert cap.node.step_index == 2 and cap.node.pacing
+    level, message, values = cap.status(COMMANDS_STATUS)
+    assert level == STALE
+    assert message == "no commands for 1016 ms (limit 1000 ms): braking"
+    assert values["silence_ms"] == "1015.625" and values["trips"] == "1"
+    published = len(cap.diagnostics)
+    for _ in range(4):  # one braked step per period of wall time (the pace timer)
+        cap.wall += DT
+        cap.node.on_pace()
+        twin.step(None)
+    assert cap.node.step_index == 6
+    assert [stamp_ns(c.clock) for c in cap.clock] == [k * DT_NS for k in range(7)]
+    assert len(cap.diagnostics) == published  # no change of level: nothing new
+    cap.command(6, TAU)
+    twin.step(TAU)
+    assert cap.node.step_index == 7 and not cap.node.pacing
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert_array_equal(cap.node.plant.qd, twin.plant.qd)
+    level, message, values = cap.status(COMMANDS_STATUS)
+    assert (level, message) == (OK, "applying commands")
+    assert values["braked_steps"] == "5"
+    assert cap.status(INPUT_STATUS)[0] == OK  # silence is not a bad message
+    cap.node.on_pace()  # a pace tick already queued does nothing once commands are back
+    assert cap.node.step_index == 7
+    cap.close()
+
+
+def test_lockstep_a_late_command_ends_the_pace_and_the_plant_waits_again(
+    context: Any,
+) -> None:
+    cap = Captured(context, lockstep_command_wait_s=1.0)
+    cap.start()
+    cap.command(0, TAU)
+    cap.wall += 1.2
+    cap.node.check_commands()
+    for _ in range(300):  # 0.6 s of braking: longer than the gate's clock tolerance
+        cap.wall += DT
+        cap.node.on_pace()
+    assert cap.node.step_index == 302 and cap.node.pacing
+    assert cap.status(COMMANDS_STATUS)[0] == STALE
+    # the controller's answer to state 1, 0.6 s late (catching up after a restart): it
+    # is never applied, but its sender is alive, so the braking pace stops
+    cap.command(1, TAU)
+    assert cap.node.step_index == 302 and not cap.node.pacing
+    assert cap.node.gate.dropped == 0
+    assert cap.status(COMMANDS_STATUS)[0] == OK
+    for k in (2, 3):  # more late answers: the plant keeps waiting, time stands still
+        cap.wall += 0.9
+        cap.command(k, TAU)
+        cap.node.check_commands()
+    assert cap.node.step_index == 302 and not cap.node.pacing
+    cap.command(302, TAU)
+    assert cap.node.step_index == 303
+    # a message stamped more than the tolerance ahead is still refused by its stamp
+    cap.command(303 + 300, TAU)
+    assert cap.node.gate.rejected["stale_or_future"] == 1
+    cap.wall += 1.01
+    cap.node.check_commands()  # and silence brakes again
+    assert cap.node.step_index == 304 and cap.node.pacing
+    cap.close()
+
+
+def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(context: Any) -> None:
+    cap = Captured(context, use_sim_time=False)
+    twin = Twin()
+    cap.start()
+    assert cap.status(COMMANDS_STATUS)[0] == OK
+    cap.now_ns += 1_000_000
+    cap.node.on_timer()  # no command yet: braked
+    twin.step(None)
+    cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
+    cap.now_ns += 2_000_000
+    cap.node.on_timer()
+    twin.step(TAU)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    cap.now_ns += 29_000_000  # 31 ms after the last command
+    cap.node.on_timer()
+    twin.step(None)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    level, message, _ = cap.status(COMMANDS_STATUS)
+    assert (level, message) == (STALE, "no commands for 31 ms (limit 30 ms): braking")
+    cap.node.on_command(joint_state(cap.now_ns, effort=TAU2))
+    cap.now_ns += 2_000_000
+    cap.node.on_timer()
+    twin.step(TAU2)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert cap.status(COMMANDS_STATUS)[:2] == (OK, "applying commands")
+    assert cap.node.braked_steps == 2
+    cap.close()
+
+
+def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: Any) -> None:
+    cap = Captured(context)
+    twin = Twin()
+    cap.start()
+    cap.command(0, TAU)
+    twin.step(TAU)
+    cap.graph[graph.SERVO_JF.name].append("/rogue")
+    cap.node.poll_intruders()
+    level, message, values = cap.status(COMMANDS_STATUS)
+    assert level == ERROR
+    assert "intruder on /slave/servo_jf: /rogue (expected controller)" in message
+    assert message.endswith("braking")
+    assert values["intruders"] == "/rogue"
+    assert float(values["detected_wall_time"]) == cap.epoch
+    # lock-step goes on at the loop's pace, but every awaited step is braked
+    for k in (1, 2):
+        cap.command(k, TAU)
+        twin.step(None)
+    assert cap.node.step_index == 3 and cap.node.ignored_commands == 2
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert_array_equal(cap.node.plant.qd, twin.plant.qd)
+    first = cap.epoch
+    cap.epoch += 0.2
+    cap.node.poll_intruders()  # still there: first seen at the same time
+    assert cap.node.commands_status(0)[2]["detected_wall_time"] == first
+    cap.graph[graph.SERVO_JF.name].remove("/rogue")
+    cap.node.poll_intruders()
+    level, _, values = cap.status(COMMANDS_STATUS)
+    assert level == OK and values["ever_seen"] == "/rogue"
+    cap.command(3, TAU2)
+    twin.step(TAU2)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    cap.close()
+
+
+def test_a_publisher_discovery_has_not_named_yet_is_no_intruder(context: Any) -> None:
+    cap = Captured(context)
+    unknown = "_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_"
+    cap.graph = {graph.PLANT_SERVO_JF.name: [unknown], graph.SERVO_JF.name: ["/controller"]}
+    cap.node.publisher_query = named_publishers(lambda topic: list(cap.graph.get(topic, [])))
+    cap.start()
+    cap.node.poll_intruders()
+    assert not cap.node.intruded
+    cap.command(0, TAU)
+    assert cap.node.braked_steps == 0 and cap.node.step_index == 1
+    cap.graph[graph.PLANT_SERVO_JF.name] = ["/bridge", "/rogue"]  # named: caught
+    cap.node.poll_intruders()
+    assert cap.node.intruded and "/rogue" in cap.status(COMMANDS_STATUS)[1]
+    cap.close()
+
+
+def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(context: Any) -> None:
+    cap = Captured(context, use_sim_time=False)
+    twin = Twin()
+    cap.start()
+    cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
+    cap.graph[graph.PLANT_SERVO_JF.name].append("/ns/fuzzer")
+    cap.node.poll_intruders()
+    assert "/slave/plant/servo_jf: /ns/fuzzer (expected bridge)" in cap.status(COMMANDS_STATUS)[1]
+    for _ in range(2):
+        cap.now_ns += 2_000_000
+        cap.node.on_command(joint_state(cap.now_ns, effort=TAU2))  # ignored
+        cap.node.on_timer()
+        twin.step(None)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert cap.node.ignored_commands == 2
+    cap.graph[graph.PLANT_SERVO_JF.name].remove("/ns/fuzzer")
+    cap.node.poll_intruders()
+    cap.now_ns += 2_000_000
+    cap.node.on_timer()  # nothing fresh since the intruder left: still braked
+    twin.step(None)
+    cap.node.on_command(joint_state(cap.now_ns, effort=TAU2))
+    cap.now_ns += 2_000_000
+    cap.node.on_timer()
+    twin.step(TAU2)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    assert cap.status(COMMANDS_STATUS)[0] == OK
+    cap.close()
+
+
+def spin_until(executor: Any, done: Any, timeout_s: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not done():
+        executor.spin_once(timeout_sec=0.02)
+    return bool(done())
+
+
+def test_spun_plant_finds_a_real_second_publisher(context: Any) -> None:
+    cap = Captured(context, capture=False, intruder_poll_s=0.05, lockstep_command_wait_s=60.0)
+    cap.start()
+    rogue = rclpy.create_node("rogue", context=context)
+    rogue.create_publisher(JointState, graph.SERVO_JF.name, graph.SERVO_JF.qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(cap.node)
+    executor.add_node(rogue)
+    before = time.time()
+
+    def error() -> bool:
+        return bool(cap.diagnostics) and cap.status(COMMANDS_STATUS)[0] == ERROR
+
+    try:
+        assert spin_until(executor, error), "the intruder was never reported"
+        _, message, values = cap.status(COMMANDS_STATUS)
+        assert "/slave/servo_jf: /rogue (expected controller)" in message
+        assert before <= float(values["detected_wall_time"]) <= time.time()
+        rogue.destroy_node()
+        assert spin_until(executor, lambda: cap.status(COMMANDS_STATUS)[0] == OK)
+    finally:
+        executor.shutdown()
+        cap.close()
+
+
+def test_spun_plant_brakes_at_real_time_pace_when_no_command_comes(context: Any) -> None:
+    cap = Captured(context, capture=False, lockstep_command_wait_s=0.05)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(cap.node)
+    cap.start()
+    cap.command(0, TAU)  # the first command arms the watchdog
+    started = time.monotonic()
+    try:
+        assert spin_until(executor, lambda: len(cap.clock) > 50), "the plant never braked on"
+        elapsed = time.monotonic() - started
+        steps = len(cap.clock) - 2
+        # not before the wait, and never faster than one step per period of wall time
+        assert elapsed > 0.05
+        assert steps <= (elapsed - 0.05) / DT + 5
+        assert cap.node.braked_steps == steps
+        assert cap.status(COMMANDS_STATUS)[0] == STALE
+        cap.command(cap.node.step_index, TAU)
+        assert cap.status(COMMANDS_STATUS)[0] == OK and not cap.node.pacing
+    finally:
+        executor.shutdown()
+        cap.close()
