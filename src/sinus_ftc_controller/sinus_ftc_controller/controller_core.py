@@ -13,6 +13,14 @@ process:
   fallback), then the identification dither: a PRBS level per joint from
   ``numpy.random.default_rng([seed, 0xD17])``, redrawn every `dither_hold_steps`
   commands, added to the command and clipped at max_torque.
+
+And the node's fail-safe pieces, pure so that the batch engine can use them too:
+
+* `HoldReference`: the frozen reference the controller holds with (the tracked position
+  when the hold began, zero velocity) and the smoothstep way back to the live setpoint
+  over `recover_s` (no jump);
+* `LinkMonitor`: missing, late and reordered setpoints seen on the master link, for the
+  node's `controller: master link` status.
 """
 
 from __future__ import annotations
@@ -145,16 +153,24 @@ class ControllerCore:
         q_d: FloatArray,
         qd_d: FloatArray,
         estimates: tuple[FloatArray, FloatArray] | None = None,
+        *,
+        desired_acceleration: FloatArray | None = None,
     ) -> FloatArray:
         """Motor torques (4,) [N*m] for the state (q, qd) and setpoint (q_d, qd_d) stamped
         `t_ns`; `estimates`: (actuator-fault, encoder-fault) estimates for oflc/adaptive,
-        None for the FLC on the measurement."""
+        None for the FLC on the measurement. `desired_acceleration` replaces the finite
+        difference of the setpoint velocities for this step (the node passes zeros while it
+        holds a frozen reference: its velocity drops to zero, which is no acceleration to
+        feed forward). A step stamped before the previous one integrates over dt = 0."""
         # Desired acceleration from the setpoint's velocity (JointState has no such field).
-        qdd_d = np.zeros(N_JOINTS)
-        if self.prev_setpoint is not None and t_ns > self.prev_setpoint[0]:
-            qdd_d = (qd_d - self.prev_setpoint[1]) / ((t_ns - self.prev_setpoint[0]) * 1e-9)
+        if desired_acceleration is not None:
+            qdd_d = np.asarray(desired_acceleration, dtype=np.float64)
+        else:
+            qdd_d = np.zeros(N_JOINTS)
+            if self.prev_setpoint is not None and t_ns > self.prev_setpoint[0]:
+                qdd_d = (qd_d - self.prev_setpoint[1]) / ((t_ns - self.prev_setpoint[0]) * 1e-9)
         self.prev_setpoint = (t_ns, qd_d)
-        dt = 0.0 if self.prev_state_ns is None else (t_ns - self.prev_state_ns) * 1e-9
+        dt = 0.0 if self.prev_state_ns is None else max(0.0, (t_ns - self.prev_state_ns) * 1e-9)
         self.prev_state_ns = t_ns
         alpha: FloatArray | None = None
         law = self.law
@@ -192,3 +208,199 @@ class ControllerCore:
         self.commands += 1
         result: FloatArray = tau
         return result
+
+
+def smoothstep(x: float) -> float:
+    """3x^2 - 2x^3 on [0, 1] (0 below, 1 above): value and slope continuous at both ends."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    return x * x * (3.0 - 2.0 * x)
+
+
+class HoldReference:
+    """The reference the controller tracks while it holds, and on its way back.
+
+    `hold(q, t_ns)` freezes the reference at q (the position the law tracks when the hold
+    began: the measurement, less the encoder-fault estimate where one is used), velocity
+    zero; while held, `reference` returns that whatever the live setpoint. `release(t_ns)`
+    starts the way back: over `recover_s` the reference goes from the hold point to the
+    live setpoint, q = q_hold + s (q_live - q_hold) with s = smoothstep((t - t_release) /
+    recover_s), and its velocity is the derivative, s qd_live + s' (q_live - q_hold), so
+    position and velocity are continuous at both ends (no jump). Afterwards, and before
+    any hold, `reference` returns the live setpoint itself (the same arrays: bit for bit).
+    A hold during the way back freezes at the position given then. Stamps in integer ns.
+    """
+
+    def __init__(self, recover_s: float) -> None:
+        if not recover_s >= 0.0:
+            raise ValueError(f"parameter recover_s: expected >= 0, got {recover_s}")
+        self.recover_ns = round(recover_s * 1e9)
+        self.holding = False
+        self.hold_point: FloatArray | None = None
+        self.held_at_ns: int | None = None
+        self.released_at_ns: int | None = None
+        self.holds = 0
+
+    def hold(self, q: npt.ArrayLike, t_ns: int) -> bool:
+        """Freeze at q from t_ns; True when this starts a hold (False: holding already)."""
+        if self.holding:
+            return False
+        self.holding = True
+        self.hold_point = np.array(q, dtype=np.float64)
+        self.held_at_ns = int(t_ns)
+        self.released_at_ns = None
+        self.holds += 1
+        return True
+
+    def release(self, t_ns: int) -> bool:
+        """The cause cleared at t_ns: back to the live setpoint over recover_s. True when
+        this ends a hold."""
+        if not self.holding:
+            return False
+        self.holding = False
+        self.released_at_ns = int(t_ns)
+        return True
+
+    def blend(self, t_ns: int) -> float:
+        """How far the reference is back on the live setpoint: 0 holding, 1 live."""
+        if self.holding:
+            return 0.0
+        if self.released_at_ns is None or self.recover_ns == 0:
+            return 1.0
+        return smoothstep((t_ns - self.released_at_ns) / self.recover_ns)
+
+    def phase(self, t_ns: int) -> str:
+        """ "holding", "recovering" or "live"."""
+        if self.holding:
+            return "holding"
+        return "live" if self.blend(t_ns) >= 1.0 else "recovering"
+
+    def reference(
+        self, t_ns: int, live_q_d: FloatArray | None, live_qd_d: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """(q_d, qd_d) to track at t_ns. The live setpoint may be None only while held."""
+        if self.holding:
+            assert self.hold_point is not None
+            return self.hold_point.copy(), np.zeros(N_JOINTS)
+        if live_q_d is None or live_qd_d is None:
+            raise ValueError("no live setpoint to track outside a hold")
+        s = self.blend(t_ns)
+        if s >= 1.0 or self.hold_point is None or self.released_at_ns is None:
+            return live_q_d, live_qd_d
+        tau = (t_ns - self.released_at_ns) / self.recover_ns
+        slope = 6.0 * tau * (1.0 - tau) / (self.recover_ns * 1e-9)  # ds/dt [1/s]
+        offset = live_q_d - self.hold_point
+        q_d: FloatArray = self.hold_point + s * offset
+        qd_d: FloatArray = s * live_qd_d + slope * offset
+        return q_d, qd_d
+
+
+class LinkMonitor:
+    """What the controller sees of the master link (its `controller: master link` status).
+
+    Events: `delivered(stamp, now)` for each setpoint taken (with `age_ns` = arrival time
+    minus stamp in real time: late past `age_warn_ns`; `count_gaps`: a stamp gap of more
+    than 1.5 periods counts the setpoints missing in it, real time), `missed(stamp)` for a
+    lock-step tick the link delivered nothing in, `reordered(now)` for a setpoint older
+    than one already taken. A gap is the stamp difference of successive setpoints taken
+    (or, while none comes, from the last one to the tick that missed it). Any event is a
+    fault: the level is WARN until `clean_ns` of `now` passed without one, then OK; the
+    message counts what the current episode saw, the values also the totals. `now` is
+    message time in lock-step, the node clock in real time. Pure; stamps in integer ns.
+    """
+
+    def __init__(self, period_ns: int, age_warn_ns: int, clean_ns: int) -> None:
+        self.period_ns = int(period_ns)
+        self.age_warn_ns = int(age_warn_ns)
+        self.clean_ns = int(clean_ns)
+        self.last_delivered_ns: int | None = None
+        self.missed_since_delivery = False
+        self.last_fault_ns: int | None = None
+        self.delivered_total = 0
+        self.totals = {"missing": 0, "reordered": 0, "late": 0}
+        self.episode = {"missing": 0, "reordered": 0, "late": 0}
+        self.longest_gap_ns = 0
+        self.episode_gap_ns = 0
+        self.max_age_ns = 0
+        self.episode_age_ns = 0
+        self.episodes = 0
+
+    def faulty(self, now_ns: int) -> bool:
+        return self.last_fault_ns is not None and now_ns - self.last_fault_ns < self.clean_ns
+
+    def _fault(self, now_ns: int, kind: str, n: int = 1) -> None:
+        if not self.faulty(now_ns):
+            self.episodes += 1
+            self.episode = dict.fromkeys(self.episode, 0)
+            self.episode_gap_ns = 0
+            self.episode_age_ns = 0
+        if self.last_fault_ns is None or now_ns > self.last_fault_ns:
+            self.last_fault_ns = now_ns
+        self.totals[kind] += n
+        self.episode[kind] += n
+
+    def _gap(self, gap_ns: int) -> None:
+        self.longest_gap_ns = max(self.longest_gap_ns, gap_ns)
+        self.episode_gap_ns = max(self.episode_gap_ns, gap_ns)
+
+    def delivered(
+        self, stamp_ns: int, now_ns: int, *, age_ns: int | None = None, count_gaps: bool = False
+    ) -> None:
+        if self.last_delivered_ns is not None:
+            gap = stamp_ns - self.last_delivered_ns
+            self.longest_gap_ns = max(self.longest_gap_ns, gap)
+            if self.missed_since_delivery:
+                self._gap(gap)
+            elif count_gaps and self.period_ns > 0 and 2 * gap > 3 * self.period_ns:
+                self._fault(now_ns, "missing", max(1, round(gap / self.period_ns) - 1))
+                self._gap(gap)
+        self.missed_since_delivery = False
+        if age_ns is not None and age_ns > self.age_warn_ns:
+            self._fault(now_ns, "late")
+            self.max_age_ns = max(self.max_age_ns, age_ns)
+            self.episode_age_ns = max(self.episode_age_ns, age_ns)
+        self.last_delivered_ns = stamp_ns
+        self.delivered_total += 1
+
+    def missed(self, stamp_ns: int) -> None:
+        self._fault(stamp_ns, "missing")
+        self.missed_since_delivery = True
+        if self.last_delivered_ns is not None:
+            self._gap(stamp_ns - self.last_delivered_ns)
+
+    def reordered(self, now_ns: int) -> None:
+        self._fault(now_ns, "reordered")
+
+    def message(self, now_ns: int) -> str:
+        if not self.faulty(now_ns):
+            return "master link clean" if self.episodes == 0 else "master link clean again"
+        e = self.episode
+        parts = []
+        if e["missing"]:
+            gap = ""
+            if self.episode_gap_ns:
+                gap = f" (longest gap {self.episode_gap_ns * 1e-6:.0f} ms)"
+            parts.append(f"{e['missing']} setpoint(s) missing{gap}")
+        if e["late"]:
+            parts.append(
+                f"{e['late']} late (up to {self.episode_age_ns * 1e-6:.0f} ms old, "
+                f"limit {self.age_warn_ns * 1e-6:g} ms)"
+            )
+        if e["reordered"]:
+            parts.append(f"{e['reordered']} reordered")
+        return "communication fault: " + ", ".join(parts)
+
+    def values(self) -> dict[str, object]:
+        return {
+            "delivered": self.delivered_total,
+            "missing": self.totals["missing"],
+            "reordered": self.totals["reordered"],
+            "late": self.totals["late"],
+            "longest_gap_ms": round(self.longest_gap_ns * 1e-6, 3),
+            "max_age_ms": round(self.max_age_ns * 1e-6, 3),
+            "episodes": self.episodes,
+            "age_warn_ms": self.age_warn_ns * 1e-6,
+            "clean_ms": self.clean_ns * 1e-6,
+        }

@@ -562,6 +562,7 @@ def test_node_adaptive_publishes_its_gain_scale(context: Any, nominal) -> None: 
 
 def test_node_real_time_uses_the_latest_estimates_while_fresh(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
     cap = Captured(context, controller="oflc", use_sim_time=False)
+    cap.node.now_ns = lambda: 0  # the hand-made stamps are near 0, so is "now"
     twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
     f_hat = np.array([0.0, 0.0, 0.001, 0.0])
     cap.setpoint(0)
@@ -601,15 +602,34 @@ def test_node_lockstep_deadline_timer_runs_on_the_wall_clock(context: Any) -> No
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(cap.node)
     try:
+        # step 0 with its estimates (the wait is armed by the first estimate), then
+        # step 1 without
         cap.state(0)
         cap.setpoint(0)
+        cap.estimates(0, np.zeros(4), np.zeros(4))
+        assert len(cap.commands) == 1
+        cap.state(1)
+        cap.setpoint(1)
         start = time.monotonic()
-        while not cap.commands and time.monotonic() - start < 2.0:
+        while len(cap.commands) < 2 and time.monotonic() - start < 2.0:
             executor.spin_once(timeout_sec=0.01)
         waited = time.monotonic() - start
     finally:
         executor.remove_node(cap.node)
         cap.node.destroy_node()
-    assert len(cap.commands) == 1
+    assert len(cap.commands) == 2
     assert 0.04 <= waited < 1.0
     assert cap.estimates_status()[0] == 1
+
+
+def test_node_lockstep_waits_for_the_first_estimates_without_a_deadline(context: Any) -> None:
+    """Before the observer's first estimate a slow start-up is no fault: step 0 waits."""
+    cap = Captured(context, controller="oflc", lockstep_estimate_wait_s=0.05)
+    cap.state(0)
+    cap.setpoint(0)
+    cap.now += 10.0
+    cap.node.check_deadline()
+    assert cap.commands == []
+    cap.estimates(0, np.zeros(4), np.zeros(4))
+    assert len(cap.commands) == 1
+    assert cap.estimates_status()[0] == 0
