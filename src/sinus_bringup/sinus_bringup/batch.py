@@ -313,6 +313,18 @@ def _truth(injector: FaultInjector, stamps: npt.NDArray[np.int64]) -> list[Truth
     return [faults[k] for k in sorted(faults)]
 
 
+def refuse_link(sc: scenario_files.Scenario) -> scenario_files.Scenario:
+    """The scenario, unless it has master-link faults: the engine passes the master's
+    setpoint to the controller directly and does not model the link (delays, drops),
+    so such a scenario runs only on the graph (`sinus_bringup.scenario`)."""
+    if sc.link:
+        raise scenario_files.ScenarioError(
+            f"{sc.path}: link: the batch engine does not model the master link "
+            f"({len(sc.link)} link fault(s)); run this scenario with sinus_bringup.scenario"
+        )
+    return sc
+
+
 def run(
     scenario: str | Path | scenario_files.Scenario,
     controller: str = "flc",
@@ -333,10 +345,11 @@ def run(
 
     `plant`, `diagnosis`, `control`, `master`: node-parameter overrides by the nodes'
     parameter names (`PLANT_DEFAULTS`, ...), e.g. ``control={"kp": [4000.0] * 4}``.
-    Raises ScenarioError, ValueError (bad option) or the cores' configuration errors.
+    Raises ScenarioError (also for a scenario with master-link faults, which the engine
+    does not model), ValueError (bad option) or the cores' configuration errors.
     """
     wall_start = time.monotonic()
-    sc = (
+    sc = refuse_link(
         scenario
         if isinstance(scenario, scenario_files.Scenario)
         else scenario_files.load(str(scenario))
@@ -812,7 +825,7 @@ def _print_summary(s: Mapping[str, Any], where: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     try:
-        scenario_files.load(a.scenario)  # a bad scenario stops here, before any run
+        refuse_link(scenario_files.load(a.scenario))  # a bad scenario stops here
         if a.seeds > 1:
             return _monte_carlo(a)
         result = run(a.scenario, a.controller, a.observer, a.seed, a.duration, a.rate)

@@ -2,8 +2,10 @@
 
 A scenario is a YAML file `config/scenarios/<name>.yaml` of sinus_robot_sim (the bridge
 that injects the faults owns the catalogue), or any path: `description` (text),
-`trajectory` (master_node trajectory name), `duration_s` (> 0) and `faults` (a list,
-validated by `sinus_robot_sim.faults.parse_faults`; the bridge reads the same file).
+`trajectory` (master_node trajectory name), `duration_s` (> 0), `faults` (a list,
+validated by `sinus_robot_sim.faults.parse_faults`) and `link` (the master link's
+communication faults, validated by `sinus_robot_sim.link.parse_link`); the bridge reads
+the same file.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import yaml
 from sinus_robot_sim.faults import FaultScenarioError, FaultSpec, parse_faults
+from sinus_robot_sim.link import LinkFault, parse_link
 from sinus_robot_sim.yaml_errors import describe
 
 TRAJECTORIES = ("sinus_access", "multisine", "steps", "hold")
@@ -32,6 +35,8 @@ class Scenario:
     faults: tuple[FaultSpec, ...]
     # Torque dither the controller adds (identification runs): PRBS amplitude per joint.
     dither_nm: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    # Communication faults of the master link (the bridge applies them to the setpoints).
+    link: tuple[LinkFault, ...] = ()
 
 
 def scenario_dir() -> Path:
@@ -68,7 +73,7 @@ def load(name_or_path: str) -> Scenario:
         raise ScenarioError(f"{path}: not valid YAML: {describe(exc)}") from exc
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: expected a mapping of fields at the top level")
-    known = {"description", "trajectory", "duration_s", "faults", "dither_nm"}
+    known = {"description", "trajectory", "duration_s", "faults", "dither_nm", "link"}
     for key in data:
         if key not in known:
             raise ScenarioError(f"{path}: unknown field '{key}' (fields: {sorted(known)})")
@@ -96,6 +101,7 @@ def load(name_or_path: str) -> Scenario:
         )
     try:
         faults = parse_faults(data.get("faults"), path)
+        link = parse_link(data.get("link"), path)
     except FaultScenarioError as exc:
         raise ScenarioError(str(exc)) from exc
     return Scenario(
@@ -106,4 +112,5 @@ def load(name_or_path: str) -> Scenario:
         duration_s=float(duration),
         faults=faults,
         dither_nm=tuple(float(v) for v in dither),
+        link=link,
     )

@@ -57,6 +57,8 @@ class Captured:
 
     def __init__(self, context: Any, **params: Any) -> None:
         params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
+        # Hand-made stamps, far from the node's clock: not what these tests are about.
+        params.setdefault("input_clock_tolerance_s", 1e9)
         overrides = [Parameter(k, value=v) for k, v in params.items()]
         self.node = BridgeNode(context=context, parameter_overrides=overrides)
         self.commands: list[JointState] = []

@@ -65,6 +65,10 @@ def test_every_catalogued_scenario_loads(path: Path) -> None:
     if path.stem in ("normal", "multisine", "identification_access", "steps"):
         assert faults == ()
         return
+    if path.stem.startswith("link_"):  # a healthy robot behind a faulty master link
+        assert faults == ()
+        assert data["link"] and all(f["onset_s"] == 1.0 for f in data["link"])
+        return
     assert data["trajectory"] == "sinus_access"
     assert data["duration_s"] == 3.0
     assert faults
