@@ -28,6 +28,7 @@ setup(
             "reanalyze = sinus_bringup.reanalyze:main",
             "report = sinus_bringup.report:main",
             "play = sinus_bringup.play:main",
+            "injector = sinus_bringup.injector:main",
         ],
     },
 )

@@ -99,9 +99,10 @@ def truth_from_messages(messages: Iterable[Any]) -> list[TruthFault]:
         t = _stamp(msg)
         active_now: set[int] = set()
         for status in msg.status:
-            if not status.name.startswith(TRUTH_PREFIX):
-                continue
-            joint = JOINT_NAMES.index(status.name[len(TRUTH_PREFIX) :])
+            name = status.name[len(TRUTH_PREFIX) :]
+            if not status.name.startswith(TRUTH_PREFIX) or name not in JOINT_NAMES:
+                continue  # e.g. "fault truth: master link": not a joint's fault
+            joint = JOINT_NAMES.index(name)
             values = {kv.key: kv.value for kv in status.values}
             ids = [int(i) for i in values.get("ids", "").split(",") if i.strip()]
             kinds = [k for k in values.get("active", "").split(",") if k.strip()]
@@ -165,6 +166,12 @@ def estimates_from_steps(steps: list[Any]) -> dict[str, FloatArray]:
     }
 
 
+def _joints(values: Any) -> FloatArray | None:
+    """One channel of a joint message as a (4,) array, None if it has another length."""
+    a = np.asarray(values, dtype=float)
+    return a if a.shape == (N_JOINTS,) else None
+
+
 def load_recording(bag: Path) -> Recording:
     """Read what scoring and offline replay need from a run's bag."""
     topics = {
@@ -186,29 +193,28 @@ def load_recording(bag: Path) -> Recording:
     est_act: dict[int, FloatArray] = {}
     est_sensor: dict[int, tuple[FloatArray, FloatArray]] = {}
     for topic, _t, msg in read_messages(bag, topics=sorted(topics)):
+        if topic in (graph.FAULT_TRUTH.name, graph.DIAGNOSTICS.name):
+            (truth_msgs if topic == graph.FAULT_TRUTH.name else diag_msgs).append(msg)
+            continue
+        # A malformed joint message (an injected bad input the nodes dropped) is skipped.
+        pos, vel, eff = (_joints(msg.position), _joints(msg.velocity), _joints(msg.effort))
+        t = _stamp(msg)
         if topic == graph.MEASURED_JS.name:
-            measured[_stamp(msg)] = (
-                np.asarray(msg.position, float),
-                np.asarray(msg.velocity, float),
-                np.asarray(msg.effort, float),
-            )
+            if pos is not None and vel is not None and eff is not None:
+                measured[t] = (pos, vel, eff)
         elif topic == graph.PLANT_MEASURED_JS.name:
-            plant[_stamp(msg)] = (np.asarray(msg.position, float), np.asarray(msg.effort, float))
+            if pos is not None and eff is not None:
+                plant[t] = (pos, eff)
+        elif eff is None:
+            continue
         elif topic == graph.SERVO_JF.name:
-            commands[_stamp(msg)] = np.asarray(msg.effort, float)
+            commands[t] = eff
         elif topic == graph.PLANT_SERVO_JF.name:
-            plant_commands[_stamp(msg)] = np.asarray(msg.effort, float)
-        elif topic == graph.FAULT_TRUTH.name:
-            truth_msgs.append(msg)
-        elif topic == graph.DIAGNOSTICS.name:
-            diag_msgs.append(msg)
+            plant_commands[t] = eff
         elif topic == graph.FDI_STATE_ESTIMATE.name:
-            est_act[_stamp(msg)] = np.asarray(msg.effort, float)
-        elif topic == graph.FDI_SENSOR_FAULT_ESTIMATE.name:
-            est_sensor[_stamp(msg)] = (
-                np.asarray(msg.position, float),
-                np.asarray(msg.effort, float),
-            )
+            est_act[t] = eff
+        elif topic == graph.FDI_SENSOR_FAULT_ESTIMATE.name and pos is not None:
+            est_sensor[t] = (pos, eff)
     stamps = np.array(sorted(t for t in measured if t in plant), dtype=np.int64)
     zeros = np.zeros(N_JOINTS)
     truth_msgs.sort(key=_stamp)

@@ -26,6 +26,7 @@ from sinus_robot_sim.joints import JOINT_NAMES
 from sinus_robot_sim.yaml_errors import describe
 
 from sinus_bringup import scenario_files
+from sinus_bringup.bag_io import BagInfo, inspect_bag, read_messages
 from sinus_bringup.fdi_score import JointEvents, fault_lines, load_recording, score
 from sinus_bringup.processes import (
     NodeProcess,
@@ -53,14 +54,25 @@ NODES = (
     ("master", "sinus_master_input", "master_node"),
 )
 
-# Nodes --kill may take down: the loop is built to go on without them (the controller
-# falls back to the FLC without the observer). The loop waits for the others in lock-step.
-KILLABLE = ("diagnosis",)
+# Nodes --kill may take down, and those --restart-after may start again. The loop is
+# built to go on safely without each: the controller falls back to the FLC without the
+# observer and holds without the master; the plant brakes without the controller; the
+# others report STALE without the plant; a killed recorder leaves a recoverable bag.
+# A restarted plant would start the robot over and a restarted recorder would need a
+# second bag, so those two stay down.
+KILLABLE = ("diagnosis", "controller", "master", "plant", "recorder")
+RESTARTABLE = ("diagnosis", "controller", "master")
+# Lock-step with the plant killed: /clock stands still, so the run ends this much wall
+# time after the kill (the other nodes are watched for crashes meanwhile).
+AFTER_PLANT_KILL_S = 3.0
+# --inject KIND:TOPIC@T[+D]: the injector node's name per kind (sinus_bringup.injector).
+INJECTOR_NAMES = {"rogue": "rogue", "bad": "fuzzer"}
 
 # What "connected" means: per topic, at least this many publishers and subscriptions.
 EXPECTED_GRAPH = {
     graph.CLOCK.name: (1, 2),
-    graph.MASTER_SETPOINT_JS.name: (1, 2),
+    graph.MASTER_SETPOINT_JS.name: (1, 2),  # bridge, recorder
+    graph.SLAVE_SETPOINT_JS.name: (1, 2),  # bridge -> controller, recorder
     graph.MASTER_SETPOINT_CP.name: (1, 1),
     graph.PLANT_MEASURED_JS.name: (1, 2),
     graph.MEASURED_JS.name: (1, 3),
@@ -94,6 +106,8 @@ class RunOptions:
     kill_node: str | None = None  # SIGKILL this node at kill_at_s of run time
     kill_at_s: float | None = None
     restart_after_s: float | None = None  # and start it again this much later
+    # --inject: (kind, topic, at_s, for_s or None) each; see sinus_bringup.injector
+    injections: tuple[tuple[str, str, float, float | None], ...] = ()
 
 
 def node_parameters(
@@ -123,6 +137,8 @@ def node_parameters(
             "controller": opts.controller,
             "dither_nm": list(scenario.dither_nm),
             "seed": opts.seed,
+            "rate_hz": opts.rate_hz,
+            "duration_s": duration_s if lockstep else 0.0,
         },
         "master": {
             **common,
@@ -270,6 +286,10 @@ class Run:
         self.interventions: list[dict[str, Any]] = []
         self._killed = False
         self._restarted = False
+        self._killed_wall: float | None = None
+        self._injectors: dict[int, NodeProcess] = {}  # index into opts.injections
+        self._injectors_done: set[int] = set()
+        self.clock_watch: ClockWatch | None = None
         self.steps = round(self.duration_s * opts.rate_hz)
         # The parameters of every node; --params checked before anything is created.
         self.params = node_parameters(opts, self.scenario, self.duration_s, self.dir)
@@ -337,6 +357,8 @@ class Run:
                 ) as orchestrator:
                     self.wait_connected(orchestrator)
                     self.graph_snapshot = orchestrator.snapshot()
+                    if opts.mode == "lockstep":
+                        self.clock_watch = orchestrator.watch_clock()
                     self.namespaces = {
                         p.name: network_namespace(p.process.pid)
                         for p in self.processes
@@ -350,9 +372,10 @@ class Run:
                         orchestrator.call_start(graph.MASTER_START_SERVICE)
                         orchestrator.call_start(graph.PLANT_START_SERVICE)
                         self.wait_realtime()
+                    self.stop_injectors()
                 published = self.stop_nodes()
             finally:
-                for proc in self.processes:
+                for proc in [*self.processes, *self._injectors.values()]:
                     proc.kill()
         wall_s = time.monotonic() - wall_start
         return self.summarise(published, wall_s, domain)
@@ -373,7 +396,8 @@ class Run:
             )
 
     def intervene(self, t_s: float) -> None:
-        """--kill and --restart-after, at run time t_s (simulated in lock-step)."""
+        """--kill, --restart-after and --inject, at run time t_s (simulated in lock-step)."""
+        self.inject(t_s)
         opts = self.opts
         if opts.kill_node is None or opts.kill_at_s is None:
             return
@@ -382,7 +406,10 @@ class Run:
             proc.kill()
             self.processes.remove(proc)
             self._killed = True
-            self.interventions.append({"node": proc.name, "action": "SIGKILL", "at_s": t_s})
+            self._killed_wall = time.monotonic()
+            self.interventions.append(
+                {"node": proc.name, "action": "SIGKILL", "at_s": t_s, "wall_time": time.time()}
+            )
             self.say(f"[scenario] t = {t_s:6.2f} s: killed {proc.name} (SIGKILL)")
         restart = opts.restart_after_s
         due = restart is not None and t_s >= opts.kill_at_s + restart
@@ -393,8 +420,73 @@ class Run:
             proc.start()
             self.processes.append(proc)
             self._restarted = True
-            self.interventions.append({"node": name, "action": "restart", "at_s": t_s})
+            self.interventions.append(
+                {"node": name, "action": "restart", "at_s": t_s, "wall_time": time.time()}
+            )
             self.say(f"[scenario] t = {t_s:6.2f} s: restarted {name}")
+
+    def injector_command(self, index: int) -> tuple[str, list[str]]:
+        kind, topic, _, _ = self.opts.injections[index]
+        name = INJECTOR_NAMES[kind]
+        if sum(1 for k, *_ in self.opts.injections if k == kind) > 1:
+            name = f"{name}{index}"
+        lockstep = "true" if self.opts.mode == "lockstep" else "false"
+        command = [
+            str(executable("sinus_bringup", "injector")),
+            *("--kind", kind, "--topic", topic),
+            *("--ros-args", "-r", f"__node:={name}"),
+            *("-p", f"use_sim_time:={lockstep}"),
+            *("-p", f"stats_dir:={self.dir / 'stats'}"),
+            *("-p", "stop_flush_s:=5.0"),
+        ]
+        return name, command
+
+    def inject(self, t_s: float) -> None:
+        """Start each --inject's node when its time comes, stop it after its duration."""
+        for i, (kind, topic, at_s, for_s) in enumerate(self.opts.injections):
+            if i not in self._injectors and i not in self._injectors_done and t_s >= at_s:
+                name, command = self.injector_command(i)
+                proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", self.env)
+                proc.start()
+                self._injectors[i] = proc
+                self.interventions.append(
+                    {
+                        "node": name,
+                        "action": "inject",
+                        "kind": kind,
+                        "topic": topic,
+                        "at_s": t_s,
+                        "wall_time": time.time(),
+                    }
+                )
+                self.say(f"[scenario] t = {t_s:6.2f} s: {name} publishes {kind} on {topic}")
+            due = for_s is not None and t_s >= at_s + for_s
+            if i in self._injectors and due:
+                self._stop_injector(i)
+                self.interventions.append(
+                    {
+                        "node": INJECTOR_NAMES[kind],
+                        "action": "stop",
+                        "at_s": t_s,
+                        "wall_time": time.time(),
+                    }
+                )
+                self.say(f"[scenario] t = {t_s:6.2f} s: stopped the {kind} injection")
+
+    def _stop_injector(self, index: int) -> None:
+        proc = self._injectors.pop(index)
+        self._injectors_done.add(index)
+        proc.interrupt()
+        code = proc.wait(10.0)
+        if code != 0:
+            raise OrchestrationError(
+                f"injector {proc.name} exited with {code} (log {proc.log_path}):\n"
+                + proc.log_tail()
+            )
+
+    def stop_injectors(self) -> None:
+        for index in list(self._injectors):
+            self._stop_injector(index)
 
     def wait_connected(self, orchestrator: _Orchestrator) -> None:
         def connected() -> bool:
@@ -417,11 +509,14 @@ class Run:
         last_count, last_change = -1, time.monotonic()
         while True:
             self.check_alive()
-            count = self.recorded().get(graph.CLOCK.name, 0)
+            count = self.lockstep_progress()
             if count >= final:
                 return
             self.intervene(count / self.opts.rate_hz)
             now = time.monotonic()
+            if self.plant_gone() and now - (self._killed_wall or now) > AFTER_PLANT_KILL_S:
+                self.say(f"[scenario] the plant is gone: ending the run at step {count}")
+                return
             if count != last_count:
                 last_count, last_change = count, now
             elif now - last_change > 30.0:
@@ -437,6 +532,21 @@ class Run:
                 next_report += 0.1
             time.sleep(0.1)
 
+    def lockstep_progress(self) -> int:
+        """/clock messages so far (step + 1): the recorder's count, or the orchestration's
+        own view of /clock when that is ahead (or the recorder was killed)."""
+        count = self.recorded().get(graph.CLOCK.name, 0)
+        if self.clock_watch is not None and self.clock_watch.latest_ns >= 0:
+            seen = round(self.clock_watch.latest_ns * 1e-9 * self.opts.rate_hz) + 1
+            count = max(count, seen)
+        return count
+
+    def plant_gone(self) -> bool:
+        return self._killed and self.opts.kill_node == "plant"
+
+    def recorder_gone(self) -> bool:
+        return self._killed and self.opts.kill_node == "recorder"
+
     def wait_realtime(self) -> None:
         start = time.monotonic()
         end = start + self.duration_s
@@ -448,7 +558,7 @@ class Run:
     def stop_nodes(self) -> dict[str, int]:
         """SIGINT the nodes (sources first), then the recorder once it has all they sent."""
         nodes = [p for p in self.processes if p.name != "recorder"]
-        recorder = next(p for p in self.processes if p.name == "recorder")
+        recorder = next((p for p in self.processes if p.name == "recorder"), None)
         failures = []
         for proc in nodes:
             proc.interrupt()
@@ -457,10 +567,27 @@ class Run:
             if code != 0:
                 failures.append(f"{proc.name} exited with {code}")
         published: dict[str, int] = {}
-        for proc in nodes:
-            stats = _read_json(self.dir / "stats" / f"{proc.name}.json")
+        injected = [INJECTOR_NAMES[k] for k, *_ in self.opts.injections]
+        stat_files = [self.dir / "stats" / f"{p.name}.json" for p in nodes]
+        stat_files += (
+            [
+                path
+                for path in (self.dir / "stats").glob("*.json")
+                if path.stem.startswith(tuple(injected))
+            ]
+            if injected
+            else []
+        )
+        for path in stat_files:
+            stats = _read_json(path)
             for topic, n in stats.get("published", {}).items():
                 published[topic] = published.get(topic, 0) + int(n)
+        if recorder is None:
+            if failures:
+                raise OrchestrationError(
+                    "unclean stop: " + "; ".join(failures) + f" (logs in {self.dir / 'logs'})"
+                )
+            return published  # killed: what its bag holds is recovered by summarise
 
         def drained() -> bool:
             got = self.recorded()
@@ -479,6 +606,12 @@ class Run:
 
     def summarise(self, published: dict[str, int], wall_s: float, domain: int) -> dict[str, Any]:
         recorded = self.recorded()
+        recovery: dict[str, Any] | None = None
+        if self.recorder_gone():
+            info = inspect_bag(self.dir / "bag")
+            recorded = dict(info.counts)
+            recovery = recovered_record(self.dir / "bag", info, self.opts.rate_hz)
+            self.say(f"[scenario] {info.recovery_note or 'the bag was complete'}")
         lost = lost_messages(published, recorded)
         metrics = bag_metrics(self.dir / "bag")
         recording = load_recording(self.dir / "bag")
@@ -504,6 +637,7 @@ class Run:
             "published": published,
             "interventions": self.interventions,
             "network_namespaces": self.namespaces,
+            "recorder_killed": recovery,
             "lost": int(sum(lost.values())),
             "lost_per_topic": lost,
             "bag": str(self.dir / "bag"),
@@ -513,6 +647,85 @@ class Run:
         }
         (self.dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
+
+
+# Streams with one message per step in lock-step (the recovery check counts them).
+PER_STEP_TOPICS = (
+    graph.CLOCK.name,
+    graph.PLANT_MEASURED_JS.name,
+    graph.MEASURED_JS.name,
+    graph.PLANT_MEASURED_CP.name,
+)
+
+
+def recovered_record(bag: Path, info: BagInfo, rate_hz: float) -> dict[str, Any]:
+    """What a killed recorder's bag still holds: messages, the time it reaches, and the
+    steps missing before that time on the per-step streams (lost *outside* the last,
+    unfinished chunk: must be 0; everything after `recovered_until_s` was in that chunk or
+    never reached the recorder)."""
+    stamps: dict[str, set[int]] = {t: set() for t in PER_STEP_TOPICS}
+    dt_ns = round(1e9 / rate_hz)
+    for topic, _log_ns, msg in read_messages(bag, topics=PER_STEP_TOPICS):
+        stamp = msg.clock if topic == graph.CLOCK.name else msg.header.stamp
+        stamps[topic].add(round((int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) / dt_ns))
+    last = min((max(v) for v in stamps.values() if v), default=-1)
+    missing = {
+        topic: sum(1 for k in range(last + 1) if k not in steps) for topic, steps in stamps.items()
+    }
+    return {
+        "truncated": info.truncated,
+        "recovered_messages": info.message_count,
+        "recovered_until_s": last * dt_ns * 1e-9 if last >= 0 else None,
+        "missing_before_until": missing,
+        "lost_outside_last_chunk": int(sum(missing.values())),
+        "note": info.recovery_note,
+    }
+
+
+class ClockWatch:
+    """Lock-step: the latest /clock, from a node of the orchestration's own spun in a
+    thread. Progress and interventions are timed on it; the recorder's counts (the other
+    source) stop when the recorder is killed."""
+
+    def __init__(self, context: Any) -> None:
+        import threading
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        self.latest_ns = -1
+        self.node = rclpy.create_node("orchestrator_clock", context=context)
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(Clock, graph.CLOCK.name, self._on_clock, qos)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, name="clock-watch", daemon=True)
+        self.thread.start()
+
+    def _on_clock(self, msg: Any) -> None:
+        t = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+        self.latest_ns = max(self.latest_ns, t)
+
+    def _spin(self) -> None:
+        import contextlib
+
+        with contextlib.suppress(Exception):
+            while not self._stop.is_set():
+                self.executor.spin_once(timeout_sec=0.05)
+
+    def stop(self) -> None:
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        import contextlib
+
+        with contextlib.suppress(Exception):
+            self.executor.shutdown()
+            self.node.destroy_node()
 
 
 class _Orchestrator:
@@ -540,11 +753,14 @@ class _Orchestrator:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("orchestrator", context=self.context)
+        self.clock: ClockWatch | None = None
 
     def __enter__(self) -> _Orchestrator:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if self.clock is not None:
+            self.clock.stop()
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
 
@@ -575,6 +791,10 @@ class _Orchestrator:
                 "subscribers": sorted(s.node_name for s in subs),
             }
         return out
+
+    def watch_clock(self) -> ClockWatch:
+        self.clock = ClockWatch(self.context)
+        return self.clock
 
     def graph_missing(self) -> list[str]:
         missing = []
@@ -647,6 +867,15 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         "(simulated in lock-step)",
     )
     parser.add_argument(
+        "--inject",
+        metavar="KIND:TOPIC@T[+D]",
+        action="append",
+        default=[],
+        help="from T s of run time (for D s), a node publishes on TOPIC: KIND rogue "
+        "(plausible messages from an unexpected node) or bad (malformed ones); "
+        "may be given more than once",
+    )
+    parser.add_argument(
         "--restart-after",
         metavar="S",
         type=float,
@@ -670,6 +899,11 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         kill_node = name
     if a.restart_after is not None and (kill_node is None or not a.restart_after > 0.0):
         parser.error("--restart-after needs --kill and a positive number of seconds")
+    if a.restart_after is not None and kill_node not in RESTARTABLE:
+        parser.error(
+            f"--restart-after: '{kill_node}' is not restarted (only {', '.join(RESTARTABLE)})"
+        )
+    injections = tuple(_parse_injection(parser, text) for text in a.inject)
     if a.duration is not None and a.duration <= 0:
         parser.error("--duration must be positive")
     if not 10.0 <= a.rate <= 5000.0:
@@ -689,7 +923,32 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         kill_node=kill_node,
         kill_at_s=kill_at,
         restart_after_s=a.restart_after,
+        injections=injections,
     )
+
+
+def _parse_injection(
+    parser: argparse.ArgumentParser, text: str
+) -> tuple[str, str, float, float | None]:
+    kind, sep, rest = text.partition(":")
+    topic, at_sep, when = rest.partition("@")
+    if not sep or not at_sep or kind not in INJECTOR_NAMES:
+        parser.error(
+            f"--inject {text}: expected KIND:TOPIC@T[+D] with KIND one of "
+            f"{', '.join(INJECTOR_NAMES)}, e.g. rogue:/slave/servo_jf@1.0+0.5"
+        )
+    joints = [t.name for t in graph.ALL_TOPICS if t.msgtype == "sensor_msgs/msg/JointState"]
+    if topic not in joints:
+        parser.error(f"--inject {text}: {topic} is not a JointState topic ({', '.join(joints)})")
+    at_text, plus, for_text = when.partition("+")
+    try:
+        at_s = float(at_text)
+        for_s = float(for_text) if plus else None
+    except ValueError:
+        parser.error(f"--inject {text}: T and D must be numbers of seconds")
+    if not at_s >= 0.0 or (for_s is not None and not for_s > 0.0):
+        parser.error(f"--inject {text}: T must not be negative and D must be positive")
+    return kind, topic, at_s, for_s
 
 
 def run_scenario(opts: RunOptions) -> dict[str, Any]:

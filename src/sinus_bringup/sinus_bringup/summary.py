@@ -87,10 +87,11 @@ def bag_metrics(bag: Path) -> dict[str, Any]:
         elif topic == graph.MASTER_SETPOINT_CP.name:
             p = msg.pose.position
             tip_set[_stamp(msg)] = np.array([p.x, p.y, p.z])
-        elif topic == graph.PLANT_MEASURED_JS.name:
-            q_meas[_stamp(msg)] = np.asarray(msg.position, dtype=float)
-        elif topic == graph.MASTER_SETPOINT_JS.name:
-            q_set[_stamp(msg)] = np.asarray(msg.position, dtype=float)
+        elif topic in (graph.PLANT_MEASURED_JS.name, graph.MASTER_SETPOINT_JS.name):
+            q = np.asarray(msg.position, dtype=float)
+            if q.shape != (len(JOINT_NAMES),):
+                continue  # an injected malformed message (the nodes dropped it)
+            (q_meas if topic == graph.PLANT_MEASURED_JS.name else q_set)[_stamp(msg)] = q
     errors = tip_errors(tip, tip_set)
     measured, desired = paired(q_meas, q_set)
     if measured.size:
