@@ -84,9 +84,12 @@ def test_diagnostics_has_one_status_per_joint_steadily_and_on_change(
 ) -> None:
     bag = fault_run[0] / "bag"
     levels: dict[str, list[tuple[int, int]]] = {name: [] for name in JOINT_NAMES}
+    inputs: list[int] = []
     for _topic, _t, msg in read_messages(bag, topics=["/diagnostics"]):
         for status in msg.status:
-            if status.name.startswith("diagnosis: "):
+            if status.name == "diagnosis: input":
+                inputs.append(int(status.level))
+            elif status.name.startswith("diagnosis: "):
                 joint = status.name.removeprefix("diagnosis: ")
                 assert status.hardware_id == joint
                 levels[joint].append((stamp(msg), int(status.level)))
@@ -102,6 +105,9 @@ def test_diagnostics_has_one_status_per_joint_steadily_and_on_change(
     assert all(
         level == 0 for joint in JOINT_NAMES if joint != "deflection" for _, level in levels[joint]
     )
+    # The faulty sensors' readings stay inside the input gates' physical range: nothing
+    # the diagnosis received was dropped (the input status goes with every array).
+    assert len(inputs) == len(deflection) and all(level == 0 for level in inputs)
 
 
 def test_the_graph_computes_what_the_core_computes(

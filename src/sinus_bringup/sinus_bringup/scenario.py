@@ -131,7 +131,11 @@ def node_parameters(
             "duration_s": duration_s if lockstep else 0.0,
         },
         "bridge": {**common, "scenario_file": str(scenario.path), "seed": opts.seed},
-        "diagnosis": {**common, "observer": opts.observer},
+        "diagnosis": {
+            **common,
+            "observer": opts.observer,
+            "duration_s": duration_s if lockstep else 0.0,
+        },
         "controller": {
             **common,
             "controller": opts.controller,

@@ -79,7 +79,7 @@ from sinus_robot_sim.conversions import (
     time_msg,
 )
 from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.input_checks import InputGate, PhysicalRange
+from sinus_robot_sim.input_checks import InputGate, estimate_range, input_range
 from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
 from sinus_robot_sim.plant_node import default_plant_file
@@ -385,9 +385,7 @@ class ControllerNode(GraphNode):
             IntruderWatch(topic, graph.EXPECTED_PUBLISHERS[topic])
             for topic in (graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
         ]
-        physical = PhysicalRange.of_slave(
-            nominal.limits.lower, nominal.limits.upper, nominal.torque_limit
-        )
+        physical = input_range(nominal)
         # Stamps far from the node's clock are refused: besides a bad sender, that is a
         # restarted controller's backlog (transient-local history it must not answer).
         tolerance_ns = round(
@@ -412,11 +410,18 @@ class ControllerNode(GraphNode):
             physical,
             clock_tolerance_ns=tolerance_ns,
         )
+        estimates = estimate_range(nominal)
         self.gate_actuator = InputGate(
-            graph.FDI_STATE_ESTIMATE.name, ("effort",), clock_tolerance_ns=tolerance_ns
+            graph.FDI_STATE_ESTIMATE.name,
+            ("effort",),
+            estimates,
+            clock_tolerance_ns=tolerance_ns,
         )
         self.gate_encoder = InputGate(
-            graph.FDI_SENSOR_FAULT_ESTIMATE.name, ("position",), clock_tolerance_ns=tolerance_ns
+            graph.FDI_SENSOR_FAULT_ESTIMATE.name,
+            ("position",),
+            estimates,
+            clock_tolerance_ns=tolerance_ns,
         )
         self.gates = [self.gate_state, self.gate_setpoint]
         if self.uses_estimates:

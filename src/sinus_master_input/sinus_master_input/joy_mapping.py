@@ -5,11 +5,18 @@ teleoperation chain then treats exactly like a haptic handle's position. Two but
 stand in for the console's foot pedals: the clutch, and the operator-presence (deadman)
 switch that a real console senses at the head rest. The axes and buttons arrive as plain
 sequences, so this module needs no ROS import; the node converts the message.
+
+`JoyGate` checks each received message before the console uses it (as `InputGate` does
+for joint messages): at least the axes and buttons the mapping reads, finite axes within
+Joy's [-1, 1], buttons 0 or 1, a stamp later than the last accepted one. A bad message is
+counted by reason and dropped; the node then treats it as no input (operator absent: the
+master holds) until a good one comes.
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -165,3 +172,75 @@ class JoyIntegrator:
         clutch = bool(buttons[m.clutch_button])
         operator_present = bool(buttons[m.deadman_button])
         return self._q.copy(), clutch, operator_present
+
+
+#: Why a Joy message is dropped (the keys of `JoyGate.rejected`; input_checks.REASONS).
+JOY_REASONS = ("malformed", "out_of_range", "out_of_order")
+
+
+class JoyInputError(ValueError):
+    """A received Joy message that cannot be used; the text says what is wrong."""
+
+
+class JoyGate:
+    """The checks of the /joy subscription; `accept` returns the usable axes and buttons.
+
+    Counts like `sinus_robot_sim.input_checks.InputGate` (`accepted`, `rejected` by
+    reason, `dropped`, `last_error`), so `safety.status_of_gates` reports it the same way.
+    No clock check: a joystick driver stamps with the wall clock, whatever clock the
+    master runs on (lock-step: the plant's /clock).
+    """
+
+    def __init__(self, mapping: JoyMapping, topic: str = "/joy") -> None:
+        self.mapping = mapping
+        self.topic = topic
+        self.last_ns: int | None = None
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
+        self.last_error = ""
+
+    @property
+    def dropped(self) -> int:
+        return int(sum(self.rejected.values()))
+
+    def _reject(self, reason: str, text: str) -> JoyInputError:
+        self.rejected[reason] += 1
+        self.last_error = f"{self.topic}: {text}"
+        return JoyInputError(self.last_error)
+
+    def accept(
+        self, t_ns: int, axes: Sequence[float], buttons: Sequence[int]
+    ) -> tuple[list[float], list[int]]:
+        """(axes, buttons) of a good message stamped `t_ns` [ns]; raises JoyInputError
+        (counted in `rejected`, the gate's state otherwise unchanged) for a bad one."""
+        m = self.mapping
+        try:
+            stamp = int(t_ns)
+            values = [float(v) for v in axes]
+            pressed = [int(b) for b in buttons]
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise self._reject("malformed", f"unreadable message ({exc})") from exc
+        if len(values) < m.min_axes or len(pressed) < m.min_buttons:
+            raise self._reject(
+                "malformed",
+                f"{len(values)} axes and {len(pressed)} buttons; the mapping reads "
+                f"at least {m.min_axes} axes and {m.min_buttons} buttons",
+            )
+        for i, v in enumerate(values):
+            if not math.isfinite(v):
+                raise self._reject("malformed", f"axis {i} is not finite: {v}")
+        for i, b in enumerate(pressed):
+            if b not in (0, 1):
+                raise self._reject("malformed", f"button {i} is {b}, not 0 or 1")
+        for i, v in enumerate(values):
+            if not -1.0 <= v <= 1.0:
+                raise self._reject("out_of_range", f"axis {i} = {v:g} outside [-1, 1]")
+        if self.last_ns is not None and stamp <= self.last_ns:
+            raise self._reject(
+                "out_of_order",
+                f"stamp {stamp * 1e-9:.6f} s is not after the last one, "
+                f"{self.last_ns * 1e-9:.6f} s",
+            )
+        self.last_ns = stamp
+        self.accepted += 1
+        return values, pressed

@@ -4,10 +4,17 @@ Input is a scripted trajectory (`input: script`) or a joystick (`input: joy`, re
 sensor_msgs/Joy on /joy). Each control tick (each /clock tick in lock-step, a wall timer
 in real time) it publishes /master/setpoint_js and the tip pose that setpoint asks for on
 /master/setpoint_cp; the console state (following, clutched, operator absent) goes to
-/diagnostics.
+/diagnostics, with "master: input", what the /joy gate dropped.
+
+Every Joy message passes a `JoyGate` first (enough axes and buttons for the mapping,
+finite axes within [-1, 1], buttons 0 or 1, stamps in order). A bad one is dropped and
+counted (stats json `dropped`, the input status) and stands for no input: the console sees
+the operator absent and the master holds until the next good message.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -23,6 +30,7 @@ from sinus_robot_sim.conversions import (
 from sinus_robot_sim.joints import JOINT_NAMES
 from sinus_robot_sim.kinematics import tip_pose
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
+from sinus_robot_sim.safety import status_of_gates
 from std_srvs.srv import Trigger
 
 from sinus_master_input.console import (
@@ -32,16 +40,18 @@ from sinus_master_input.console import (
     script_position,
     scripted_trajectory,
 )
-from sinus_master_input.joy_mapping import JoyIntegrator, JoyMapping
+from sinus_master_input.joy_mapping import JoyGate, JoyInputError, JoyIntegrator, JoyMapping
 from sinus_master_input.teleop import TeleopState
 from sinus_robot_sim import graph
 
 INPUTS = ("script", "joy")
+JOY_TOPIC = "/joy"
+INPUT_STATUS = "master: input"
 
 
 class MasterNode(GraphNode):
-    def __init__(self) -> None:
-        super().__init__("master")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("master", **kwargs)
         self.input = self.declare("input", "script", f"Master input: one of {INPUTS}.")
         trajectory = self.declare(
             "trajectory",
@@ -88,9 +98,12 @@ class MasterNode(GraphNode):
             raise StartupError(str(exc)) from exc
         self.joy: JoyIntegrator | None = None
         self.joy_input: tuple[list[float], list[int]] = ([], [])
+        mapping = JoyMapping()
+        self.joy_gate = JoyGate(mapping, JOY_TOPIC)
+        self.input_level: int | None = None  # of the input status last published
         if self.input == "joy":
-            self.joy = JoyIntegrator(JoyMapping(), q0)
-            self.create_subscription(Joy, "/joy", self.on_joy, 10)
+            self.joy = JoyIntegrator(mapping, q0)
+            self.create_subscription(Joy, JOY_TOPIC, self.on_joy, 10)
         self.ticks = 0
         self.prev_t: int | None = None
         self.last_state: TeleopState | None = None
@@ -116,7 +129,15 @@ class MasterNode(GraphNode):
         return response
 
     def on_joy(self, msg: Joy) -> None:
-        self.joy_input = (list(msg.axes), list(msg.buttons))
+        try:
+            self.joy_input = self.joy_gate.accept(
+                stamp_ns(msg.header.stamp), list(msg.axes), list(msg.buttons)
+            )
+        except JoyInputError as exc:
+            # No input until a good message: operator absent, the master holds.
+            self.joy_input = ([], [])
+            self.dropped[JOY_TOPIC] += 1
+            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
 
     def on_clock(self, msg: Clock) -> None:
         self.tick(stamp_ns(msg.clock))
@@ -142,7 +163,12 @@ class MasterNode(GraphNode):
         self.pub_js(joint_state(t_ns, out.q, out.qd))
         self.pub_cp(pose_stamped(t_ns, tip_pose(out.q), graph.BASE_FRAME))
         self.ticks += 1
-        if out.state != self.last_state or self.ticks % self.diagnostics_every == 0:
+        input_level = status_of_gates([self.joy_gate])[0]  # type: ignore[list-item]
+        if (
+            out.state != self.last_state
+            or input_level != self.input_level
+            or self.ticks % self.diagnostics_every == 0
+        ):
             self.last_state = out.state
             self.publish_diagnostics(t_ns, out.state, out.message)
 
@@ -160,6 +186,10 @@ class MasterNode(GraphNode):
                     {"state": state.name.lower(), "input": self.input},
                 )
             )
+        level, text, values = status_of_gates([self.joy_gate])  # type: ignore[list-item]
+        self.input_level = level
+        values["input"] = self.input
+        array.status.append(diagnostic_status(INPUT_STATUS, self.get_name(), level, text, values))
         self.pub_diag(array)
 
 

@@ -56,7 +56,7 @@ from sinus_robot_sim.faults import (
     JointTruth,
     load_scenario_faults,
 )
-from sinus_robot_sim.input_checks import FloatArray, InputGate, PhysicalRange
+from sinus_robot_sim.input_checks import FloatArray, InputGate, input_range
 from sinus_robot_sim.joints import JOINT_NAMES, ConfigError
 from sinus_robot_sim.link import (
     DelayQueue,
@@ -195,9 +195,7 @@ class BridgeNode(GraphNode):
             nominal = load_plant_params(plant_file)
         except (ConfigError, OSError) as exc:
             raise StartupError(str(exc)) from exc
-        physical = PhysicalRange.of_slave(
-            nominal.limits.lower, nominal.limits.upper, nominal.torque_limit
-        )
+        physical = input_range(nominal)
         tolerance_ns = round(float(clock_tolerance_s) * NS_PER_S)
         self.gates = {
             topic.name: InputGate(topic.name, channels, physical, clock_tolerance_ns=tolerance_ns)

@@ -65,7 +65,7 @@ from sinus_robot_sim.conversions import (
     time_msg,
 )
 from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.input_checks import InputGate, PhysicalRange, counts
+from sinus_robot_sim.input_checks import InputGate, counts, input_range
 from sinus_robot_sim.joints import N_JOINTS, ConfigError
 from sinus_robot_sim.kinematics import joint_frames, tip_pose
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
@@ -238,11 +238,7 @@ class PlantNode(GraphNode):
         self.gate = InputGate(
             graph.PLANT_SERVO_JF.name,
             ("effort",),
-            PhysicalRange.of_slave(
-                nominal.limits.lower.tolist(),
-                nominal.limits.upper.tolist(),
-                nominal.torque_limit.tolist(),
-            ),
+            input_range(nominal),
         )
         timeout_s = self.lockstep_wait_s if self.lockstep() else self.command_timeout_s
         self.watchdog = safety.Watchdog("commands", round(timeout_s * 1e9))

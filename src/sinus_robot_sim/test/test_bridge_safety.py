@@ -265,7 +265,7 @@ def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(context:
         ),
         (
             graph.PLANT_MEASURED_JS.name,
-            lambda t: joint_state(t, Q, V * 1e3, TAU),
+            lambda t: joint_state(t, Q, V * 1e5, TAU),  # beyond what the drives can reach
             "out_of_range",
         ),
         (
