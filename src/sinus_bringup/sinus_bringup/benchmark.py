@@ -2,6 +2,7 @@
 
     ./env.sh python -m sinus_bringup.benchmark fdi --out DIR [--seeds N] [--jobs J]
     ./env.sh python -m sinus_bringup.benchmark ftc --out DIR [--seeds N] [--jobs J]
+    ./env.sh python -m sinus_bringup.benchmark reliability --out DIR [--cases C ...]
 
 `fdi`: every fault scenario of the catalogue and the normal scenario, over N seeds, in
 lock-step. Each scenario and seed runs through the whole graph once (FLC in the loop, the
@@ -39,7 +40,7 @@ from sinus_fdi_observer.settings import default_settings_path
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.plant_node import default_plant_file
 
-from sinus_bringup import batch, perf, scenario_files
+from sinus_bringup import batch, perf, reliability, scenario_files
 from sinus_bringup.fdi_score import (
     Recording,
     estimates_from_steps,
@@ -590,9 +591,18 @@ def main(argv: list[str] | None = None) -> int:
     ftc.add_argument("--normal-duration", type=float, default=6.0)
     ftc.add_argument("--engine", default="ros", choices=ENGINES, help=ENGINE_HELP)
     perf.add_arguments(sub.add_parser("perf", help="speed: DDS floor, graph rates, core step"))
+    reliability.add_arguments(
+        sub.add_parser("reliability", help="safety: kills, intruders, bad input, link faults")
+    )
     args = parser.parse_args(argv)
     if args.which == "perf":
         return perf.benchmark_perf(args)
+    if args.which == "reliability":
+        try:
+            return reliability.benchmark_reliability(args)
+        except KeyboardInterrupt:
+            print("interrupted; the runs so far are in DIR/runs", file=sys.stderr)
+            return 130
     if args.seeds < 1:
         parser.error("--seeds must be >= 1")
     try:

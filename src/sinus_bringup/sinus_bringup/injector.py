@@ -30,6 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from sinus_robot_sim.conversions import time_msg
 from sinus_robot_sim.joints import JOINT_NAMES
@@ -39,6 +40,8 @@ from sinus_robot_sim.slave import DEFAULT_INITIAL_POSITION
 from sinus_robot_sim import graph
 
 KINDS = ("rogue", "bad")
+#: Logged at the first message (the orchestration times an injection's duration from it).
+PUBLISHING_MESSAGE = "publishing: first message sent"
 #: What each bad variant breaks (the receiving gate's reason in brackets).
 BAD_VARIANTS: dict[str, str] = {
     "nan": "a value is NaN [malformed]",
@@ -58,11 +61,22 @@ ROGUE_SETPOINT = (0.0, 0.0, 0.6, 0.0)  # deflection to +0.6 rad
 ROGUE_TORQUE_FRACTION = 0.4
 
 
+# The channel of each estimate topic its reader (the controller) uses: the one to break.
+ESTIMATE_CHANNEL = {
+    graph.FDI_STATE_ESTIMATE.name: "effort",
+    graph.FDI_SENSOR_FAULT_ESTIMATE.name: "position",
+}
+
+
 def channels_of(topic: str) -> tuple[str, ...]:
+    """The arrays a message on `topic` carries, the one its readers all use first."""
     if topic in SETPOINT_TOPICS:
         return ("position", "velocity")
     if topic in COMMAND_TOPICS:
         return ("effort",)
+    if topic in ESTIMATE_CHANNEL:
+        first = ESTIMATE_CHANNEL[topic]
+        return (first, *(c for c in ("position", "velocity", "effort") if c != first))
     return ("position", "velocity", "effort")
 
 
@@ -138,7 +152,11 @@ class InjectorNode(GraphNode):
         self.sent: Counter[str] = Counter()
         self.variants = list(BAD_VARIANTS)
         self.started_wall_time = time.time()  # the publisher exists from here on
-        self.create_timer(1.0 / float(rate_hz), self.on_timer)
+        # A steady-clock timer: it publishes whether or not /clock has reached this node yet
+        # (discovery can take a while on a loaded machine); stamps are the node's clock.
+        self.create_timer(
+            1.0 / float(rate_hz), self.on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.get_logger().info(f"injecting {kind} messages on {topic} at {rate_hz:g} Hz")
 
     def on_timer(self) -> None:
@@ -150,6 +168,8 @@ class InjectorNode(GraphNode):
             variant = self.variants[sum(self.sent.values()) % len(self.variants)]
             msg = bad_message(variant, self.topic, now_ns, self.torque_limit)
         self.publish(msg)
+        if not self.sent:
+            self.get_logger().info(PUBLISHING_MESSAGE)
         self.sent[variant] += 1
 
     def write_stats(self) -> None:

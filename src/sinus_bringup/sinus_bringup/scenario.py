@@ -28,6 +28,7 @@ from sinus_robot_sim.yaml_errors import describe
 from sinus_bringup import scenario_files
 from sinus_bringup.bag_io import BagInfo, inspect_bag, read_messages
 from sinus_bringup.fdi_score import JointEvents, fault_lines, load_recording, score
+from sinus_bringup.injector import PUBLISHING_MESSAGE
 from sinus_bringup.processes import (
     NodeProcess,
     OrchestrationError,
@@ -64,7 +65,7 @@ KILLABLE = ("diagnosis", "controller", "master", "plant", "recorder")
 RESTARTABLE = ("diagnosis", "controller", "master")
 # Lock-step with the plant killed: /clock stands still, so the run ends this much wall
 # time after the kill (the other nodes are watched for crashes meanwhile).
-AFTER_PLANT_KILL_S = 3.0
+AFTER_PLANT_KILL_S = 6.0
 # --inject KIND:TOPIC@T[+D]: the injector node's name per kind (sinus_bringup.injector).
 INJECTOR_NAMES = {"rogue": "rogue", "bad": "fuzzer"}
 
@@ -293,6 +294,8 @@ class Run:
         self._killed_wall: float | None = None
         self._injectors: dict[int, NodeProcess] = {}  # index into opts.injections
         self._injectors_done: set[int] = set()
+        self._injectors_up: dict[int, float] = {}  # index -> run time it came up
+        self._realtime_start: float | None = None
         self.clock_watch: ClockWatch | None = None
         self.steps = round(self.duration_s * opts.rate_hz)
         # The parameters of every node; --params checked before anything is created.
@@ -464,14 +467,27 @@ class Run:
                     }
                 )
                 self.say(f"[scenario] t = {t_s:6.2f} s: {name} publishes {kind} on {topic}")
-            due = for_s is not None and t_s >= at_s + for_s
-            if i in self._injectors and due:
+            proc = self._injectors.get(i)
+            publishing = proc is not None and PUBLISHING_MESSAGE in proc.log_text()
+            if proc is not None and i not in self._injectors_up and publishing:
+                # It takes the injector a second or two of wall time to come up; its
+                # duration counts from its first message.
+                self._injectors_up[i] = t_s
+                self.interventions.append(
+                    {"node": proc.name, "action": "up", "at_s": t_s, "wall_time": time.time()}
+                )
+            up_s = self._injectors_up.get(i)
+            due = for_s is not None and up_s is not None and t_s >= up_s + for_s
+            if proc is not None and due:
+                self.interventions.append(
+                    {"node": proc.name, "action": "stop", "at_s": t_s, "wall_time": time.time()}
+                )
                 self._stop_injector(i)
                 self.interventions.append(
                     {
-                        "node": INJECTOR_NAMES[kind],
-                        "action": "stop",
-                        "at_s": t_s,
+                        "node": proc.name,
+                        "action": "stopped",
+                        "at_s": self.run_time_s(),
                         "wall_time": time.time(),
                     }
                 )
@@ -551,8 +567,14 @@ class Run:
     def recorder_gone(self) -> bool:
         return self._killed and self.opts.kill_node == "recorder"
 
+    def run_time_s(self) -> float:
+        """The run's time now: simulated in lock-step, since the start in real time."""
+        if self.opts.mode == "lockstep":
+            return self.lockstep_progress() / self.opts.rate_hz
+        return 0.0 if self._realtime_start is None else time.monotonic() - self._realtime_start
+
     def wait_realtime(self) -> None:
-        start = time.monotonic()
+        start = self._realtime_start = time.monotonic()
         end = start + self.duration_s
         while time.monotonic() < end:
             self.check_alive()

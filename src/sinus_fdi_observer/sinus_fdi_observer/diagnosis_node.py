@@ -147,7 +147,7 @@ class DiagnosisNode(GraphNode):
         )
         self.lockstep_stale_after_s = self.declare(
             "lockstep_stale_after_s",
-            1.0,
+            3.0,
             "Lock-step: report every joint STALE when no measurement came for this long of "
             "wall time before the run's end (/clock stands still: the plant is gone) [s].",
             low=0.01,

@@ -231,12 +231,24 @@ class HoldReference:
     position and velocity are continuous at both ends (no jump). Afterwards, and before
     any hold, `reference` returns the live setpoint itself (the same arrays: bit for bit).
     A hold during the way back freezes at the position given then. Stamps in integer ns.
+
+    `velocity_limit` (per joint, > 0; None: none) stretches the way back when the live
+    setpoint went far while held: it lasts at least 1.5 |q_live - q_hold| / limit (the
+    smoothstep's peak rate is 1.5 times its mean), so the reference never moves faster
+    than the console lets the surgeon move it.
     """
 
-    def __init__(self, recover_s: float) -> None:
+    def __init__(self, recover_s: float, velocity_limit: npt.ArrayLike | None = None) -> None:
         if not recover_s >= 0.0:
             raise ValueError(f"parameter recover_s: expected >= 0, got {recover_s}")
-        self.recover_ns = round(recover_s * 1e9)
+        self.base_recover_ns = round(recover_s * 1e9)
+        self.recover_ns = self.base_recover_ns
+        self.velocity_limit = (
+            None if velocity_limit is None else np.asarray(velocity_limit, dtype=np.float64)
+        )
+        if self.velocity_limit is not None and not np.all(self.velocity_limit > 0.0):
+            raise ValueError("parameter recover_velocity: expected positive values")
+        self._stretched = True
         self.holding = False
         self.hold_point: FloatArray | None = None
         self.held_at_ns: int | None = None
@@ -261,6 +273,8 @@ class HoldReference:
             return False
         self.holding = False
         self.released_at_ns = int(t_ns)
+        self.recover_ns = self.base_recover_ns
+        self._stretched = self.velocity_limit is None
         return True
 
     def blend(self, t_ns: int) -> float:
@@ -286,6 +300,12 @@ class HoldReference:
             return self.hold_point.copy(), np.zeros(N_JOINTS)
         if live_q_d is None or live_qd_d is None:
             raise ValueError("no live setpoint to track outside a hold")
+        if not self._stretched and self.hold_point is not None:
+            # The first reference of the way back: as long as the distance asks for.
+            assert self.velocity_limit is not None
+            far = 1.5 * np.abs(live_q_d - self.hold_point) / self.velocity_limit
+            self.recover_ns = max(self.base_recover_ns, round(float(far.max()) * 1e9))
+            self._stretched = True
         s = self.blend(t_ns)
         if s >= 1.0 or self.hold_point is None or self.released_at_ns is None:
             return live_q_d, live_qd_d

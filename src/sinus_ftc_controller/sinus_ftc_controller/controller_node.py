@@ -312,7 +312,7 @@ class ControllerNode(GraphNode):
         )
         self.lockstep_state_wait_s = self.declare(
             "lockstep_state_wait_s",
-            1.0,
+            3.0,
             "Lock-step: report the state STALE when none came this long after a command "
             "[s of wall time].",
             low=0.001,
@@ -321,9 +321,16 @@ class ControllerNode(GraphNode):
         recover_s = self.declare(
             "recover_s",
             0.3,
-            "After a hold, go from the hold point to the live setpoint over this long [s].",
+            "After a hold, go from the hold point to the live setpoint over this long [s] "
+            "(longer when the setpoint went far: see recover_velocity).",
             low=0.0,
             high=60.0,
+        )
+        recover_velocity = self.declare(
+            "recover_velocity",
+            [0.05, 4.0, 5.0, 3.0],
+            "After a hold, the reference moves back at most this fast per joint "
+            "[m/s, rad/s x3] (the master console's velocity limit).",
         )
         link_age_warn_s = self.declare(
             "link_age_warn_s",
@@ -375,7 +382,12 @@ class ControllerNode(GraphNode):
         )
         self.period_ns = step_period_ns(rate_hz)
         self.duration_ns = round(duration_s * 1e9)
-        self.hold = HoldReference(recover_s)
+        try:
+            self.hold = HoldReference(recover_s, recover_velocity)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
+        if len(recover_velocity) != N_JOINTS:
+            raise StartupError("parameter recover_velocity: expected four values")
         self.link = LinkMonitor(
             self.period_ns, round(link_age_warn_s * 1e9), round(link_clean_s * 1e9)
         )

@@ -285,7 +285,7 @@ def test_node_declares_the_safety_parameters(context: Any) -> None:
         "state_timeout_periods": 3,
         "intruder_poll_s": 0.2,
         "lockstep_setpoint_wait_s": 1.0,
-        "lockstep_state_wait_s": 1.0,
+        "lockstep_state_wait_s": 3.0,
         "recover_s": 0.3,
         "link_age_warn_s": 0.02,
     }
@@ -507,7 +507,7 @@ def test_intruder_on_the_master_topic_also_holds(context: Any) -> None:
 def test_lockstep_state_stale_is_reported_by_the_wall_timer_without_commands(
     context: Any,
 ) -> None:
-    cap = Captured(context)
+    cap = Captured(context, lockstep_state_wait_s=1.0)
     cap.state(0)
     cap.setpoint(0)
     published = len(cap.diagnostics)
@@ -714,3 +714,26 @@ def test_a_failing_graph_query_changes_nothing(context: Any) -> None:
     cap.node.poll_intruders()  # logged, not raised
     assert not cap.node.intruders_present() and cap.diagnostics == []
     cap.close()
+
+
+def test_the_way_back_is_stretched_so_the_reference_stays_under_the_velocity_limit() -> None:
+    from sinus_ftc_controller.controller_core import HoldReference
+
+    limit = np.array([0.05, 4.0, 5.0, 3.0])
+    hold = HoldReference(0.3, limit)
+    hold.hold(np.zeros(4), 0)
+    hold.release(1_000_000_000)
+    live = np.array([0.02, 0.0, 3.0, 0.0])  # 3 rad of deflection away: 0.9 s at 5 rad/s
+    dt = 2_000_000
+    q_prev = None
+    peak = np.zeros(4)
+    for k in range(0, 1000):
+        t = 1_000_000_000 + k * dt
+        q_d, qd_d = hold.reference(t, live, np.zeros(4))
+        peak = np.maximum(peak, np.abs(qd_d))
+        if q_prev is not None:
+            assert np.all(np.abs(q_d - q_prev) <= 1.001 * limit * dt * 1e-9)
+        q_prev = q_d
+    assert hold.recover_ns == round(1.5 * 3.0 / 5.0 * 1e9)
+    assert np.all(peak <= 1.001 * limit)
+    assert_array_equal(q_prev, live)  # back on the live setpoint at the end

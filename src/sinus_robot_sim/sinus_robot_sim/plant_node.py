@@ -18,8 +18,9 @@ Fail safe (the slave holds still when in doubt, and says why on /diagnostics):
   `command_timeout_s` (and until the first one). Lock-step, from the first command on:
   when the command for the awaited step has not come `lockstep_command_wait_s` of WALL
   time after the state went out (a steady-clock timer), that step is braked, and the
-  plant goes on braking one step per period of wall time, so /clock advances at real
-  time and the graph is not flooded. A command for the current step is applied at once
+  plant goes on braking one step per `lockstep_brake_period_s` of wall time (10 ms: a
+  fifth of real time at 500 Hz), so /clock advances, the graph is not flooded, and a
+  restarted controller catches up. A command for the current step is applied at once
   and ends it; any other good command (a late one, from a controller catching up) shows
   its sender alive: the braking stops and the plant waits for the current step's
   command again, as long as commands keep coming.
@@ -173,10 +174,20 @@ class PlantNode(GraphNode):
             "lockstep_command_wait_s",
             2.0,
             "Lock-step: brake the step whose command has not arrived this long after its "
-            "state was published, then go on braking at real time until commands come "
-            "back [s of wall time].",
+            "state was published, then go on braking one step per "
+            "lockstep_brake_period_s until commands come back [s of wall time].",
             low=0.001,
             high=60.0,
+        )
+        # Slower than real time (a fifth at 500 Hz): a restarted controller must work
+        # through the stream's transient-local history and catch up with the plant, which a
+        # Python node on a loaded machine does not at 500 steps per second.
+        self.brake_period_s = self.declare(
+            "lockstep_brake_period_s",
+            0.01,
+            "Lock-step, commands silent: the wall time between two braked steps [s].",
+            low=0.0001,
+            high=10.0,
         )
         intruder_poll_s = self.declare(
             "intruder_poll_s",
@@ -247,7 +258,7 @@ class PlantNode(GraphNode):
             for topic in WATCHED_TOPICS
         ]
         self.first_seen: dict[str, float] = {}  # intruder -> intruder_clock() when seen
-        self.pacing = False  # lock-step: braking one step per period of wall time
+        self.pacing = False  # lock-step: braking one step per lockstep_brake_period_s
         self.braked_steps = 0
         self.ignored_commands = 0  # good commands ignored while an intruder publishes
         self.diag_period_ns = round(self.diagnostics_period_s * 1e9)
@@ -273,7 +284,7 @@ class PlantNode(GraphNode):
                 clock=steady,
             )
             self.pace_timer = self.create_timer(
-                self.dt_ns * 1e-9, self.on_pace, clock=steady, autostart=False
+                self.brake_period_s, self.on_pace, clock=steady, autostart=False
             )
         else:
             self.timer = self.create_timer(self.dt_ns * 1e-9, self.on_timer, autostart=False)
