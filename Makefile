@@ -6,7 +6,7 @@ STAMPS := .stamps
 ROS_SYSTEM := $(wildcard /opt/ros/jazzy/setup.bash)
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate bench bench-perf
+.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate bench bench-perf bench-reliability
 
 all: build
 
@@ -71,6 +71,11 @@ bench: build
 # minutes; the figures depend on the machine's load (perf.json records it).
 bench-perf: build
 	./env.sh python -m sinus_bringup.benchmark perf --out bags/bench/perf
+
+# Safety (issue 7): every case of the reliability report through the real graph (kills,
+# intruders, bad input, link faults, a bad configuration). About 10 minutes.
+bench-reliability: build
+	./env.sh python -m sinus_bringup.benchmark reliability --out bags/bench/reliability
 
 # The diagnosis thresholds (sinus_fdi_observer/config/diagnosis.yaml) from healthy runs on
 # seeds 100-104, never the benchmark's. Run after `make model`. About 6 minutes.

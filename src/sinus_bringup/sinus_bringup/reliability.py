@@ -402,6 +402,7 @@ def judge_link(rec: Recorded, summary: dict[str, Any], _ctx: dict[str, Any]) -> 
 
 def cases() -> list[Case]:
     normal = ("--scenario", "normal", "--controller", "flc", "--duration", "3")
+    longer = ("--scenario", "normal", "--controller", "flc", "--duration", "6")
     adaptive = ("--scenario", "actuator", "--controller", "adaptive", "--duration", "3")
     return [
         Case(
@@ -425,13 +426,14 @@ def cases() -> list[Case]:
         Case(
             "master_killed",
             "SIGKILL the master console at 1 s, restart it 0.5 s later: setpoints stop",
-            (*normal, "--kill", "master@1.0", "--restart-after", "0.5"),
+            # a restarted node takes seconds of wall time to come up; the loop goes on
+            (*longer, "--kill", "master@1.0", "--restart-after", "0.5"),
             judge_hold_and_recover("master_killed", "controller: setpoints"),
         ),
         Case(
             "controller_killed",
             "SIGKILL the controller at 1 s, restart it 0.5 s later: commands stop",
-            (*normal, "--kill", "controller@1.0", "--restart-after", "0.5"),
+            (*longer, "--kill", "controller@1.0", "--restart-after", "0.5"),
             judge_brake("plant: commands", "SIGKILL"),
         ),
         Case(

@@ -109,15 +109,18 @@ def input_range(p: PlantParams) -> PhysicalRange:
 
 
 def estimate_range(p: PlantParams) -> PhysicalRange:
-    """What the observer's fault estimates can hold: an actuator-fault estimate (applied
-    minus commanded motor torque) within twice the torque limit, an encoder-fault estimate
-    (reading minus true position) within one and a half times each joint's range."""
+    """What the observer's fault estimates can hold: an actuator-fault estimate within 20
+    times the torque limit, an encoder-fault estimate (reading minus true position) within
+    one and a half times each joint's range. An estimate is an observer's output, not a
+    physical quantity: over the catalogue (19 scenarios x oflc / adaptive x 3 seeds, batch
+    engine) the actuator estimates reached 5.7 times the torque limit (rotation, its drive
+    stuck) and the encoder estimates 2.5 % of that bound; what is refused is absurd."""
     span = 1.5 * (np.asarray(p.limits.upper, float) - np.asarray(p.limits.lower, float))
     return PhysicalRange(
         position_low=-span,
         position_high=span,
         velocity_max=drive_speed_limit(p),
-        effort_max=2.0 * np.asarray(p.torque_limit, dtype=float),
+        effort_max=20.0 * np.asarray(p.torque_limit, dtype=float),
     )
 
 
