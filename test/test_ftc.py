@@ -134,9 +134,15 @@ def test_tip_error_stays_bounded_without_the_observer_and_recovers_with_it(
     assert late.size > 0 and late.mean() < 0.5
 
 
-def test_only_the_observer_can_be_killed(tmp_path: Path) -> None:
-    result = run_scenario(tmp_path / "run", "--scenario", "normal", "--kill", "plant@1")
+def test_the_bridge_cannot_be_killed_nor_the_plant_restarted(tmp_path: Path) -> None:
+    result = run_scenario(tmp_path / "run", "--scenario", "normal", "--kill", "bridge@1")
     assert result.returncode == 2
-    assert "'plant' cannot be killed" in result.stderr
+    assert "'bridge' cannot be killed" in result.stderr
     assert "Traceback" not in result.stderr
+    assert not (tmp_path / "run").exists()
+    result = run_scenario(
+        tmp_path / "run", "--scenario", "normal", "--kill", "plant@1", "--restart-after", "1"
+    )
+    assert result.returncode == 2
+    assert "'plant' is not restarted" in result.stderr
     assert not (tmp_path / "run").exists()

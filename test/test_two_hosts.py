@@ -32,10 +32,13 @@ def test_master_in_its_own_namespace_drives_the_slave_over_the_veth_link(tmp_pat
     slave_side = {spaces[n] for n in ("plant", "bridge", "diagnosis", "controller", "recorder")}
     assert len(slave_side) == 1 and "" not in slave_side
     assert spaces["master"] and spaces["master"] not in slave_side
-    # The setpoints crossed the link: the controller and the recorder got the master's.
+    # The setpoints crossed the link: the bridge (the link's slave end) and the recorder
+    # got the master's, and the controller the bridge's relay.
     ends = summary["graph"]["/master/setpoint_js"]
     assert ends["publishers"] == ["master"]
-    assert "controller" in ends["subscribers"]
+    assert "bridge" in ends["subscribers"]
+    assert "controller" in summary["graph"]["/slave/setpoint_js"]["subscribers"]
+    assert summary["messages"]["/slave/setpoint_js"] == summary["steps"] + 1
     assert summary["lost"] == 0
     assert summary["messages"]["/master/setpoint_js"] == summary["steps"] + 1
     assert summary["tip_error_mm"]["max"] < 0.5

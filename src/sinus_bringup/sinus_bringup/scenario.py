@@ -532,7 +532,7 @@ class Run:
             count = self.lockstep_progress()
             if count >= final:
                 return
-            self.intervene(count / self.opts.rate_hz)
+            self.intervene(max(0, count - 1) / self.opts.rate_hz)  # the newest step's time
             now = time.monotonic()
             if self.plant_gone() and now - (self._killed_wall or now) > AFTER_PLANT_KILL_S:
                 self.say(f"[scenario] the plant is gone: ending the run at step {count}")
@@ -570,7 +570,7 @@ class Run:
     def run_time_s(self) -> float:
         """The run's time now: simulated in lock-step, since the start in real time."""
         if self.opts.mode == "lockstep":
-            return self.lockstep_progress() / self.opts.rate_hz
+            return max(0, self.lockstep_progress() - 1) / self.opts.rate_hz
         return 0.0 if self._realtime_start is None else time.monotonic() - self._realtime_start
 
     def wait_realtime(self) -> None:
