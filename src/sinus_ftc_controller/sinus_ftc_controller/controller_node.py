@@ -152,19 +152,7 @@ class SetpointGate(InputGate):
             raise self._reject("malformed", f"unreadable message ({exc})") from exc
         if sorted(names) != sorted(JOINT_NAMES):
             raise self._reject("malformed", f"joint names {names} are not {list(JOINT_NAMES)}")
-        if self.last_ns is not None and t_ns <= self.last_ns:
-            raise self._reject(
-                "out_of_order",
-                f"stamp {t_ns * 1e-9:.6f} s is not after the last one, {self.last_ns * 1e-9:.6f} s",
-            )
-        if now_ns is not None and abs(t_ns - now_ns) > self.clock_tolerance_ns:
-            raise self._reject(
-                "stale_or_future",
-                f"stamp {t_ns * 1e-9:.6f} s is {(t_ns - now_ns) * 1e-9:+.3f} s from the "
-                f"node's clock (tolerance {self.clock_tolerance_ns * 1e-9:g} s)",
-            )
-        self.last_ns = t_ns
-        self.accepted += 1
+        self.take_stamp(t_ns, now_ns)
         return t_ns, {}
 
 

@@ -173,6 +173,12 @@ class InputGate:
                 problem = self.physical.violation(channel, v)
                 if problem is not None:
                     raise self._reject("out_of_range", problem)
+        self.take_stamp(t_ns, now_ns)
+        return t_ns, values
+
+    def take_stamp(self, t_ns: int, now_ns: int | None) -> None:
+        """The stamp checks (after the last accepted one, near the node's clock); on
+        success the message counts as accepted and its stamp is the new last one."""
         if self.last_ns is not None and t_ns <= self.last_ns:
             raise self._reject(
                 "out_of_order",
@@ -186,7 +192,6 @@ class InputGate:
             )
         self.last_ns = t_ns
         self.accepted += 1
-        return t_ns, values
 
 
 def counts(gates: Sequence[InputGate]) -> dict[str, int]:
