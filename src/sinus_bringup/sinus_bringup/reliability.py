@@ -471,14 +471,14 @@ def cases() -> list[Case]:
         ),
         Case(
             "rogue_setpoints",
-            "a second node publishes setpoints on /master/setpoint_js from 1 s for 0.5 s",
-            (*normal, "--inject", "rogue:/master/setpoint_js@1.0+0.5"),
+            "a second node publishes setpoints on /master/setpoint_js from 1 s for 1.5 s",
+            (*longer, "--inject", "rogue:/master/setpoint_js@1.0+1.5"),
             judge_intruder("controller: intruders", brake=False),
         ),
         Case(
             "rogue_commands",
-            "a second node publishes torque commands on /slave/servo_jf from 1 s for 0.5 s",
-            (*normal, "--inject", "rogue:/slave/servo_jf@1.0+0.5"),
+            "a second node publishes torque commands on /slave/servo_jf from 1 s for 1.5 s",
+            (*longer, "--inject", "rogue:/slave/servo_jf@1.0+1.5"),
             judge_intruder("plant: commands", brake=True),
         ),
         *(

@@ -295,6 +295,8 @@ class Run:
         self._injectors: dict[int, NodeProcess] = {}  # index into opts.injections
         self._injectors_done: set[int] = set()
         self._injectors_up: dict[int, float] = {}  # index -> run time it came up
+        self._injector_procs: list[NodeProcess] = []
+        self.injected: dict[str, dict[str, int]] = {}  # injector -> what it published
         self._realtime_start: float | None = None
         self.clock_watch: ClockWatch | None = None
         self.steps = round(self.duration_s * opts.rate_hz)
@@ -456,6 +458,7 @@ class Run:
                 proc = NodeProcess(name, command, self.dir / "logs" / f"{name}.log", self.env)
                 proc.start()
                 self._injectors[i] = proc
+                self._injector_procs.append(proc)
                 self.interventions.append(
                     {
                         "node": name,
@@ -593,17 +596,12 @@ class Run:
             if code != 0:
                 failures.append(f"{proc.name} exited with {code}")
         published: dict[str, int] = {}
-        injected = [INJECTOR_NAMES[k] for k, *_ in self.opts.injections]
+        # The injectors' own messages are not the graph's: a rogue gone before the recorder
+        # matched it would count as lost. They are reported apart (summary "injected").
         stat_files = [self.dir / "stats" / f"{p.name}.json" for p in nodes]
-        stat_files += (
-            [
-                path
-                for path in (self.dir / "stats").glob("*.json")
-                if path.stem.startswith(tuple(injected))
-            ]
-            if injected
-            else []
-        )
+        for proc in self._injector_procs:
+            stats = _read_json(self.dir / "stats" / f"{proc.name}.json")
+            self.injected[proc.name] = dict(stats.get("published", {}))
         for path in stat_files:
             stats = _read_json(path)
             for topic, n in stats.get("published", {}).items():
@@ -664,6 +662,7 @@ class Run:
             "interventions": self.interventions,
             "network_namespaces": self.namespaces,
             "recorder_killed": recovery,
+            "injected": self.injected,
             "lost": int(sum(lost.values())),
             "lost_per_topic": lost,
             "bag": str(self.dir / "bag"),
