@@ -118,9 +118,11 @@ def intruder_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[s
     summary = finished_run(
         out,
         *NORMAL,
-        *("--duration", "5"),
-        *("--inject", "rogue:/master/setpoint_js@0.5+0.5"),
-        *("--inject", "rogue:/slave/servo_jf@2.0+0.5"),
+        # Each rogue publishes for 1.5 s of run time (seconds of wall time): seeing it
+        # waits for DDS discovery, which took up to 2.5 s of wall time under load.
+        *("--duration", "7"),
+        *("--inject", "rogue:/master/setpoint_js@0.5+1.5"),
+        *("--inject", "rogue:/slave/servo_jf@3.0+1.5"),
     )
     return out, summary
 
@@ -173,7 +175,7 @@ def test_after_the_intruders_left_the_slave_follows_again(
     intruder_run: tuple[Path, dict[str, Any]],
 ) -> None:
     rec = read_run(intruder_run[0] / "bag")
-    late = tip_error_mm(rec, start_ns=4_200_000_000)
+    late = tip_error_mm(rec, start_ns=6_200_000_000)
     assert late.size > 0 and late.mean() < 0.5
 
 

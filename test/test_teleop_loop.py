@@ -127,8 +127,13 @@ def test_summary_holds_the_fields_a_researcher_needs(lockstep_run: dict[str, Any
 
 
 def test_realtime_mode_runs_the_loop(tmp_path: Path) -> None:
+    # At 200 Hz: at 500 Hz seven Python processes on two shared cores fall up to 2 s
+    # behind (benchmark perf measures real time at 1 kHz); the input gates then drop the
+    # stale states and commands and the plant brakes (fail safe), so the loop does not
+    # close, which is not what this test is about.
     summary = finished_run(
-        tmp_path / "rt", "--scenario", "normal", "--duration", "2", "--mode", "realtime"
+        tmp_path / "rt",
+        *("--scenario", "normal", "--duration", "2", "--mode", "realtime", "--rate", "200"),
     )
     messages = summary["messages"]
     assert summary["mode"] == "realtime"

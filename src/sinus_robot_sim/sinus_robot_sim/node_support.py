@@ -189,7 +189,7 @@ def make_executor(kind: str | None = None) -> Any:
 
 
 _STOP = threading.Event()
-_SPINNING = threading.Event()
+_BUILDING = threading.Event()  # the node is being built: a signal ends it at once
 #: Logged once a node is built and spinning (tests and tools wait for it).
 UP_MESSAGE = "up: spinning until SIGINT or SIGTERM"
 
@@ -200,7 +200,7 @@ def _request_stop(_signum: int, _frame: object) -> None:
     # RuntimeError. While the node is still being built (loading models, solving for
     # gains: seconds on a loaded machine), stop at once.
     _STOP.set()
-    if not _SPINNING.is_set():
+    if _BUILDING.is_set():
         raise KeyboardInterrupt
 
 
@@ -215,18 +215,21 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
-    _SPINNING.clear()
+    _BUILDING.clear()
     node: GraphNode | None = None
     executor: Any = None
     code = 0
     try:
+        _BUILDING.set()
         signal.signal(signal.SIGINT, _request_stop)
         signal.signal(signal.SIGTERM, _request_stop)
         node = node_factory()
+        # From here a signal only sets the flag: raised inside rclpy's executor
+        # constructor it would leave a half-built executor whose __del__ complains.
+        _BUILDING.clear()
         node.check_overrides()
         executor = make_executor()
         executor.add_node(node)
-        _SPINNING.set()
         node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.1)
