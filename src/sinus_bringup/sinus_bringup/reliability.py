@@ -129,25 +129,6 @@ def displacement_mm(rec: Recorded, start_ns: int, end_ns: int) -> float:
     return float(1e3 * np.linalg.norm(xyz[inside] - ref, axis=1).max())
 
 
-def speed_mm_s(rec: Recorded, start_ns: int, end_ns: int) -> float:
-    """The true tip's largest speed [mm/s] between start_ns and end_ns."""
-    t, xyz = rec.tip_series()
-    inside = (t >= start_ns) & (t <= end_ns)
-    if inside.sum() < 2:
-        return float("nan")
-    tt, pp = t[inside] * 1e-9, xyz[inside]
-    return float(1e3 * (np.linalg.norm(np.diff(pp, axis=0), axis=1) / np.diff(tt)).max())
-
-
-def largest_step_mm(rec: Recorded, start_ns: int, end_ns: int) -> float:
-    """The true tip's largest move [mm] from one step to the next in [start_ns, end_ns]."""
-    t, xyz = rec.tip_series()
-    inside = (t >= start_ns) & (t <= end_ns)
-    if inside.sum() < 2:
-        return float("nan")
-    return float(1e3 * np.linalg.norm(np.diff(xyz[inside], axis=0), axis=1).max())
-
-
 def joint_speed(rec: Recorded, start_ns: int, end_ns: int, span: int = 10) -> np.ndarray:
     """Per joint, the largest speed [m/s, rad/s] of the measured position over `span`
     steps (the encoder noise averages out) between start_ns and end_ns."""

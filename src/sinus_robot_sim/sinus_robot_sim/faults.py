@@ -363,20 +363,30 @@ def load_scenario_faults(path: str | os.PathLike[str]) -> tuple[FaultSpec, ...]:
     Raises FaultScenarioError (naming the file and the field) for an unreadable file,
     invalid YAML or an invalid fault.
     """
+    src, data = read_scenario_mapping(path, FaultScenarioError)
+    return parse_faults(data.get("faults"), src)
+
+
+def read_scenario_mapping(
+    path: str | os.PathLike[str], error: type[FaultScenarioError]
+) -> tuple[str, Mapping[str, Any]]:
+    """(path as str, top-level mapping) of a scenario file ({} for an empty one); `error`
+    (FaultScenarioError or a subclass) names the file for an unreadable file, invalid YAML
+    or a top level that is not a mapping."""
     src = os.fspath(path)
     try:
         text = Path(src).read_text()
     except OSError as exc:
-        raise FaultScenarioError(src, "<file>", f"cannot read: {exc.strerror or exc}") from exc
+        raise error(src, "<file>", f"cannot read: {exc.strerror or exc}") from exc
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise FaultScenarioError(src, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
+        raise error(src, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
     if data is None:
-        return ()
+        return src, {}
     if not isinstance(data, Mapping):
-        raise FaultScenarioError(src, "<top level>", "must be a mapping of fields")
-    return parse_faults(data.get("faults"), src)
+        raise error(src, "<top level>", "must be a mapping of fields")
+    return src, data
 
 
 def _ns(seconds: float) -> int:

@@ -66,19 +66,15 @@ class PhysicalRange:
 
     def violation(self, channel: str, values: FloatArray) -> str | None:
         if channel == "position":
-            bad = (values < self.position_low) | (values > self.position_high)
-            bounds = [
-                f"[{a:g}, {b:g}]"
-                for a, b in zip(self.position_low, self.position_high, strict=True)
-            ]
+            low, high = self.position_low, self.position_high
         else:
-            limit = self.velocity_max if channel == "velocity" else self.effort_max
-            bad = np.abs(values) > limit
-            bounds = [f"[{-b:g}, {b:g}]" for b in limit]
+            high = self.velocity_max if channel == "velocity" else self.effort_max
+            low = -high
+        bad = (values < low) | (values > high)
         if not bad.any():
-            return None
+            return None  # the common case: no text built
         j = int(np.argmax(bad))
-        return f"{channel}[{JOINT_NAMES[j]}] = {values[j]:g} outside {bounds[j]}"
+        return f"{channel}[{JOINT_NAMES[j]}] = {values[j]:g} outside [{low[j]:g}, {high[j]:g}]"
 
 
 def drive_speed_limit(p: PlantParams) -> np.ndarray:

@@ -38,14 +38,11 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 import numpy as np
-import yaml
 
-from sinus_robot_sim.faults import FaultScenarioError
-from sinus_robot_sim.yaml_errors import describe
+from sinus_robot_sim.faults import FaultScenarioError, read_scenario_mapping
 
 NS_PER_S = 1_000_000_000
 
@@ -226,19 +223,7 @@ def load_scenario_link(path: str | os.PathLike[str]) -> tuple[LinkFault, ...]:
     Raises LinkScenarioError (naming the file and the field) for an unreadable file,
     invalid YAML or an invalid link fault.
     """
-    src = os.fspath(path)
-    try:
-        text = Path(src).read_text()
-    except OSError as exc:
-        raise LinkScenarioError(src, "<file>", f"cannot read: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise LinkScenarioError(src, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
-    if data is None:
-        return ()
-    if not isinstance(data, Mapping):
-        raise LinkScenarioError(src, "<top level>", "must be a mapping of fields")
+    src, data = read_scenario_mapping(path, LinkScenarioError)
     return parse_link(data.get("link"), src)
 
 
