@@ -22,6 +22,12 @@ source "$here/install/setup.bash"
 # Log files of nodes go beside the workspace, not into $HOME.
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$here/log/ros}"
 export SINUS_WS="$here"
+# Faster DDS discovery (a participant announcement every 0.25 s instead of 3 s): new
+# nodes, intruders included, are matched and named within a fraction of a second.
+# An explicit choice of the caller is kept.
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && [ -z "${FASTDDS_DEFAULT_PROFILES_FILE:-}" ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$here/install/sinus_bringup/share/sinus_bringup/config/fastdds_discovery.xml"
+fi
 if [ $# -eq 0 ]; then
   echo "usage: ./env.sh CMD [ARGS...]" >&2
   exit 2
