@@ -43,12 +43,12 @@ class PhysicalRange:
 
     @staticmethod
     def of_slave(
-        lower: Sequence[float],
-        upper: Sequence[float],
-        torque_limit: Sequence[float],
+        lower: npt.ArrayLike,
+        upper: npt.ArrayLike,
+        torque_limit: npt.ArrayLike,
         *,
         margin: float = 0.25,
-        velocity_max: Sequence[float] = (1.0, 50.0, 50.0, 50.0),
+        velocity_max: npt.ArrayLike = (1.0, 50.0, 50.0, 50.0),
     ) -> PhysicalRange:
         """Joint limits widened by `margin` of each joint's range (room for encoder
         noise and the sensor faults the diagnosis must see), |velocity| up to
