@@ -26,7 +26,9 @@ from sinus_bringup.reliability import (
     Recorded,
     displacement_mm,
     joint_speed,
+    messages_carrying,
     read_run,
+    rogue_values,
     tip_error_mm,
 )
 
@@ -118,9 +120,10 @@ def intruder_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[s
     summary = finished_run(
         out,
         *NORMAL,
-        # Each rogue publishes for 1.5 s of run time (seconds of wall time): seeing it
-        # waits for DDS discovery, which took up to 2.5 s of wall time under load.
-        *("--duration", "7"),
+        # Each rogue publishes for 1.5 s of run time (seconds of wall time): its first
+        # message can only come once DDS discovery matched it, and naming it waits for
+        # discovery too (fractions of a second with config/fastdds_discovery.xml).
+        *("--duration", "9"),
         *("--inject", "rogue:/master/setpoint_js@0.5+1.5"),
         *("--inject", "rogue:/slave/servo_jf@3.0+1.5"),
     )
@@ -140,13 +143,24 @@ def _intrusion(
     err = _first(rec, status, (ERROR,), round(start["at_s"] * 1e9))
     assert err is not None, f"{status} never went ERROR for the rogue on {topic}"
     assert err <= round(stopped["at_s"] * 1e9), "seen only after the rogue had gone"
-    values = next(v for t, lv, _, v in _levels(rec, status) if t == err and lv == ERROR)
-    message = next(m for t, lv, m, _ in _levels(rec, status) if t == err and lv == ERROR)
-    assert name in message and topic in message, message
-    assert float(values["detected_wall_time"]) > 0.0
     back = _first(rec, status, (OK,), err + 1)
     assert back is not None, f"{status} stayed ERROR after the rogue on {topic} left"
+    episode = [(m, v) for t, lv, m, v in _levels(rec, status) if err <= t < back and lv == ERROR]
+    assert all(topic in m for m, _ in episode), episode[0][0]
+    # Seen from its first messages, named once discovery tells its node's name.
+    named = [(m, v) for m, v in episode if name in m]
+    assert named, f"the rogue {name} was never named: {episode[-1][0]}"
+    values = named[0][1]
+    assert 0.0 < float(values["detected_wall_time"]) <= float(values["named_wall_time"])
     return err, back, values
+
+
+def _relayed(bag: Path, sent_on: str, relayed_on: str) -> None:
+    """The rogue's messages were recorded where it published, and none was passed on."""
+    field_name, rogue = rogue_values(sent_on)
+    assert messages_carrying(bag, sent_on, field_name, rogue) > 0, f"no rogue on {sent_on}"
+    relayed = messages_carrying(bag, relayed_on, field_name, rogue)
+    assert relayed == 0, f"{relayed} of the rogue's messages reached {relayed_on}"
 
 
 def test_a_second_master_is_named_ignored_and_the_slave_holds(
@@ -156,8 +170,10 @@ def test_a_second_master_is_named_ignored_and_the_slave_holds(
     err, back, _ = _intrusion(
         rec, intruder_run[1], "controller: intruders", graph.MASTER_SETPOINT_JS.name
     )
-    # The rogue asks for +0.6 rad of deflection; the slave stays where it was.
+    # The rogue asks for +0.6 rad of deflection; the slave stays where it was, and the
+    # bridge never relayed one of its setpoints to the controller.
     assert displacement_mm(rec, err, back) < 0.5
+    _relayed(intruder_run[0] / "bag", graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
 
 
 def test_a_second_controller_is_named_ignored_and_the_plant_brakes(
@@ -165,18 +181,29 @@ def test_a_second_controller_is_named_ignored_and_the_plant_brakes(
 ) -> None:
     rec = read_run(intruder_run[0] / "bag")
     err, back, _ = _intrusion(rec, intruder_run[1], "plant: commands", graph.SERVO_JF.name)
-    # The rogue commands 40 % of the torque limit on every joint, and the plant obeys
-    # whichever command of a step comes first until the graph shows the second publisher
-    # (a few steps); from 0.1 s after the ERROR on, braked, it holds still.
-    assert displacement_mm(rec, err + 100_000_000, back) < 0.5
+    # The rogue commands 40 % of the torque limit on every joint: none of its commands
+    # reached the plant, and from the ERROR on, braked, the slave holds still.
+    assert displacement_mm(rec, err, back) < 0.5
+    _relayed(intruder_run[0] / "bag", graph.SERVO_JF.name, graph.PLANT_SERVO_JF.name)
 
 
 def test_after_the_intruders_left_the_slave_follows_again(
     intruder_run: tuple[Path, dict[str, Any]],
 ) -> None:
+    """From 1 s after the last intruder's ERROR ended (the way back from the hold is
+    stretched to the console's velocity limit) the tip follows as in a healthy run."""
     rec = read_run(intruder_run[0] / "bag")
-    late = tip_error_mm(rec, start_ns=6_200_000_000)
-    assert late.size > 0 and late.mean() < 0.5
+    ends = [
+        _intrusion(rec, intruder_run[1], status, topic)[1]
+        for status, topic in (
+            ("controller: intruders", graph.MASTER_SETPOINT_JS.name),
+            ("plant: commands", graph.SERVO_JF.name),
+        )
+    ]
+    late = tip_error_mm(rec, start_ns=max(ends) + 1_000_000_000)
+    # at least 0.5 s of it at 500 Hz, or the run was too short to tell
+    assert late.size > 250, f"only {late.size} steps after the intruders left"
+    assert late.mean() < 0.5
 
 
 # ------------------------------------------------------------------ crashes

@@ -11,7 +11,10 @@ a malformed configuration. Each is judged from what the run recorded:
 - `held`: the slave did what it must (held still, braked, fell back, recovered, kept a
   recoverable bag), as the case's own check says;
 - `time_to_detect_s`: from the action to the first status saying so, in run time
-  (simulated in lock-step), or in wall time for the intruders (the graph query);
+  (simulated in lock-step); for the intruders also `detect_wall_s` and `name_wall_s`,
+  wall time from the rogue's publisher appearing to the ERROR and to the ERROR naming
+  it, and `rogue_messages_relayed`, how many of its messages reached the stream that
+  moves the slave (must be 0);
 - `messages_lost`: what the nodes published and the recorder did not record (outside the
   killed recorder's unfinished last chunk).
 
@@ -50,7 +53,8 @@ HOLD_STILL_MM = 0.5
 # Braking (no motor torque, strong damping) stops a moving slave within this much run
 # time; from then on it must hold as still as a hold does.
 BRAKE_SETTLE_NS = 100_000_000
-# Intruders must be seen within this much wall time of their publisher appearing [s].
+# Intruders must be seen, and named, within this much wall time of their publisher
+# appearing [s].
 INTRUDER_DETECT_S = 1.0
 
 
@@ -323,44 +327,95 @@ def judge_bad_input(status: str) -> Callable[..., dict[str, Any]]:
     return judge
 
 
-def judge_intruder(status: str, *, brake: bool) -> Callable[..., dict[str, Any]]:
+def rogue_values(topic: str) -> tuple[str, list[float]]:
+    """(field, values) the injector's rogue sends on `topic`: what marks its messages."""
+    from sinus_robot_sim.dynamics import load_plant_params
+    from sinus_robot_sim.slave import default_plant_path
+
+    from sinus_bringup.injector import channels_of, plausible
+
+    limit = [float(t) for t in load_plant_params(default_plant_path()).max_torque]
+    field_name = channels_of(topic)[0]
+    return field_name, plausible(topic, limit)[field_name]
+
+
+def messages_carrying(bag: Path, topic: str, field_name: str, values: list[float]) -> int:
+    """How many messages on `topic` in `bag` carry exactly `values` in `field_name`."""
+    return sum(
+        1
+        for _, _, msg in read_messages(bag, topics=[topic])
+        if list(getattr(msg, field_name)) == values
+    )
+
+
+def judge_intruder(
+    status: str, *, brake: bool, sent_on: str, relayed_on: str
+) -> Callable[..., dict[str, Any]]:
+    """A rogue on `sent_on`: `status` ERROR within INTRUDER_DETECT_S of wall time of the
+    rogue's publisher appearing, naming it within that time too, the slave still, and none
+    of its messages passed on to `relayed_on` (the stream the slave is moved by)."""
+
     def judge(rec: Recorded, summary: dict[str, Any], ctx: dict[str, Any]) -> dict[str, Any]:
         since = _at_ns(summary, "inject")
         err = rec.first(status, (ERROR,), since)
         back = rec.first(status, (OK,), err + 1) if err is not None else None
-        values = rec.values_of(status, (ERROR,)) or {}
+        episode = [
+            values
+            for t, n, level, _m, values in rec.statuses
+            if n == status
+            and level == ERROR
+            and err is not None
+            and err <= t
+            and (back is None or t < back)
+        ]
         started = ctx.get("injector_started_wall_time")
-        detected = values.get("detected_wall_time")
-        wall = None
-        if started is not None and detected is not None:
-            wall = max(0.0, float(detected) - float(started))
-        named = ctx.get("injector_name", "") in " ".join(values.values())
+        name = ctx.get("injector_name", "")
+
+        def after_start(key: str) -> float | None:
+            stamps = [float(v[key]) for v in episode if v.get(key)]
+            if started is None or not stamps:
+                return None
+            return round(max(0.0, min(stamps) - float(started)), 3)
+
+        field_name, rogue = rogue_values(sent_on)
+        bag = Path(ctx["bag"])
         out: dict[str, Any] = {
             "status": status,
             "time_to_detect_s": _detect_s(err, since),
-            "detect_wall_s": wall,
-            "names_the_intruder": named,
+            "detect_wall_s": after_start("detected_wall_time"),
+            "name_wall_s": after_start("named_wall_time"),
+            "names_the_intruder": any(name and name in v.get("intruders", "") for v in episode),
+            "rogue_messages_recorded": messages_carrying(bag, sent_on, field_name, rogue),
+            "rogue_messages_relayed": messages_carrying(bag, relayed_on, field_name, rogue),
         }
         if err is None or back is None:
             return {**out, "held": False, "why": f"{status} never went ERROR and back"}
-        if brake:
-            moved = displacement_mm(rec, err + BRAKE_SETTLE_NS, back)
-            out["brake_displacement_mm"] = moved
-            still = moved <= HOLD_STILL_MM
-        else:
-            moved = displacement_mm(rec, err, back)
-            out["hold_displacement_mm"] = moved
-            still = moved <= HOLD_STILL_MM
-        quick = wall is not None and wall <= INTRUDER_DETECT_S
-        out["held"] = bool(still and named and quick)
-        if not out["held"]:
-            out["why"] = (
-                "not named"
-                if not named
-                else f"detected after {wall} s"
-                if not quick
-                else f"the slave moved ({moved:.3f})"
-            )
+        moved = displacement_mm(rec, err, back)
+        out["brake_displacement_mm" if brake else "hold_displacement_mm"] = moved
+        detect, named = out["detect_wall_s"], out["name_wall_s"]
+        problems = [
+            *([] if out["names_the_intruder"] else ["not named"]),
+            *(
+                []
+                if detect is not None and detect <= INTRUDER_DETECT_S
+                else [f"seen after {detect} s"]
+            ),
+            *(
+                []
+                if named is not None and named <= INTRUDER_DETECT_S
+                else [f"named after {named} s"]
+            ),
+            *([] if out["rogue_messages_recorded"] else ["no message of the rogue recorded"]),
+            *(
+                [f"{out['rogue_messages_relayed']} of its messages reached {relayed_on}"]
+                if out["rogue_messages_relayed"]
+                else []
+            ),
+            *([] if moved <= HOLD_STILL_MM else [f"the slave moved ({moved:.3f} mm)"]),
+        ]
+        out["held"] = not problems
+        if problems:
+            out["why"] = "; ".join(problems)
         return out
 
     return judge
@@ -454,13 +509,23 @@ def cases() -> list[Case]:
             "rogue_setpoints",
             "a second node publishes setpoints on /master/setpoint_js from 1 s for 1.5 s",
             (*longer, "--inject", "rogue:/master/setpoint_js@1.0+1.5"),
-            judge_intruder("controller: intruders", brake=False),
+            judge_intruder(
+                "controller: intruders",
+                brake=False,
+                sent_on=graph.MASTER_SETPOINT_JS.name,
+                relayed_on=graph.SLAVE_SETPOINT_JS.name,
+            ),
         ),
         Case(
             "rogue_commands",
             "a second node publishes torque commands on /slave/servo_jf from 1 s for 1.5 s",
             (*longer, "--inject", "rogue:/slave/servo_jf@1.0+1.5"),
-            judge_intruder("plant: commands", brake=True),
+            judge_intruder(
+                "plant: commands",
+                brake=True,
+                sent_on=graph.SERVO_JF.name,
+                relayed_on=graph.PLANT_SERVO_JF.name,
+            ),
         ),
         *(
             Case(
@@ -509,7 +574,7 @@ def run_case(case: Case, out: Path, seed: int) -> dict[str, Any]:
             "time_to_detect_s": None,
         }
     summary = json.loads((out / case.name / "summary.json").read_text())
-    ctx: dict[str, Any] = {}
+    ctx: dict[str, Any] = {"bag": str(out / case.name / "bag")}
     injected = _injector_stats(out / case.name)
     if injected:
         ctx["sent"] = int(sum(injected.get("sent", {}).values()))
@@ -581,6 +646,8 @@ def markdown(report: dict[str, Any]) -> str:
             "brake_displacement_mm",
             "recovery_speed_of_limit",
             "detect_wall_s",
+            "name_wall_s",
+            "rogue_messages_relayed",
             "tip_error_max_mm",
             "recovered_messages",
             "torques_from_bad_input",

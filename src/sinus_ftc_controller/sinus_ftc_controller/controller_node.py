@@ -38,8 +38,11 @@ Fail safe (when in doubt the slave holds still and the node says why):
   the live setpoint over `recover_s` (smoothstep, no jump). Causes: no setpoint delivered
   for more than `setpoint_timeout_s` (lock-step: of stamps; real time: of the node clock,
   checked at each state and on a timer), none delivered yet (lock-step), an intruder
-  publishing on /master/setpoint_js or /slave/setpoint_js (polled every
-  `intruder_poll_s` on a steady timer; their setpoints are ignored meanwhile), and in
+  publishing on /master/setpoint_js or /slave/setpoint_js (safety.IntruderMonitor: seen
+  from its first delivered message by the publication sequence numbers, the node
+  listening to /master/setpoint_js raw for that alone, and named from the ROS graph,
+  polled every `intruder_poll_s` on a steady timer; an intruder's messages on
+  /slave/setpoint_js are refused, the expected ones ignored meanwhile), and in
   real time no state for `state_timeout_periods` control periods (a timer then publishes
   each period the law's torque at the last state with reference = its position, zero
   velocity).
@@ -88,9 +91,10 @@ from sinus_robot_sim.safety import (
     OK,
     STALE,
     WARN,
-    IntruderWatch,
+    IntruderMonitor,
     Watchdog,
     publisher_names,
+    sequence_number,
     status_of_gates,
     status_of_watchdog,
 )
@@ -290,6 +294,23 @@ class ControllerNode(GraphNode):
             low=0.01,
             high=60.0,
         )
+        adopt_after_s = self.declare(
+            "intruder_adopt_after_s",
+            0.25,
+            "A new publisher of setpoints is taken for the restarted expected one when it "
+            "starts this long after the last message of the one before [s of wall time]; "
+            "any other second publisher is an intruder.",
+            low=0.001,
+            high=60.0,
+        )
+        clear_after_s = self.declare(
+            "intruder_clear_after_s",
+            0.5,
+            "An intruder known from its messages is gone this long after its last one [s "
+            "of wall time].",
+            low=0.001,
+            high=60.0,
+        )
         self.lockstep_setpoint_wait_s = self.declare(
             "lockstep_setpoint_wait_s",
             1.0,
@@ -381,10 +402,15 @@ class ControllerNode(GraphNode):
         )
         self.setpoint_watch = Watchdog("setpoints", round(setpoint_timeout_s * 1e9))
         self.state_watch = Watchdog("states", state_timeout_periods * self.period_ns)
-        self.intruder_watches = [
-            IntruderWatch(topic, graph.EXPECTED_PUBLISHERS[topic])
-            for topic in (graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
-        ]
+        self.intruders = IntruderMonitor(
+            {
+                topic: graph.EXPECTED_PUBLISHERS[topic]
+                for topic in (graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
+            },
+            adopt_after_ns=round(float(adopt_after_s) * 1e9),
+            clear_after_ns=round(float(clear_after_s) * 1e9),
+            epoch=lambda: self.wall_time(),
+        )
         physical = input_range(nominal)
         # Stamps far from the node's clock are refused: besides a bad sender, that is a
         # restarted controller's backlog (transient-local history it must not answer).
@@ -479,7 +505,6 @@ class ControllerNode(GraphNode):
         self.owed_since: float | None = None
         self.lockstep_state_stale = False
         self.state_stale_episodes = 0
-        self.intruder_wall_time: float | None = None
 
         self.pub_command = self.counted_publisher(graph.SERVO_JF, JointState)
         self.pub_gains = self.counted_publisher(graph.FTC_GAINS, JointState)
@@ -490,8 +515,18 @@ class ControllerNode(GraphNode):
         self.create_subscription(
             JointState,
             graph.SLAVE_SETPOINT_JS.name,
-            self.on_setpoint,
+            lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
             graph.SLAVE_SETPOINT_JS.qos,
+        )
+        # The master's stream, as it reaches the bridge: only who sends it matters here.
+        self.create_subscription(
+            JointState,
+            graph.MASTER_SETPOINT_JS.name,
+            lambda _raw, info: self.on_watched(
+                graph.MASTER_SETPOINT_JS.name, sequence_number(info)
+            ),
+            graph.MASTER_SETPOINT_JS.qos,
+            raw=True,
         )
         if self.uses_estimates:
             self.create_subscription(
@@ -556,8 +591,11 @@ class ControllerNode(GraphNode):
             return  # nothing to track yet: no command (the plant brakes)
         self.answer(t, q, qd, self.latest_estimates(t))
 
-    def on_setpoint(self, msg: JointState) -> None:
+    def on_setpoint(self, msg: JointState, seq: int | None = None) -> None:
+        """A message on /slave/setpoint_js with its publication sequence number."""
         topic = graph.SLAVE_SETPOINT_JS.name
+        if not self.on_watched(topic, seq):
+            return  # an intruder's: never used, nor checked against the gate's order
         if not self.is_lockstep:
             # A jittered link reorders: a link symptom (controller: master link), not bad
             # input; the older setpoint is not used.
@@ -824,27 +862,39 @@ class ControllerNode(GraphNode):
     # --- intruders ------------------------------------------------------------------
 
     def intruders_present(self) -> bool:
-        return any(w.intruders for w in self.intruder_watches)
+        return self.intruders.intruded
+
+    def on_watched(self, topic: str, seq: int | None) -> bool:
+        """A message on a watched setpoint stream: True when the expected node sent it."""
+        accepted = self.intruders.on_message(topic, seq, self.steady_ns(), self.publisher_query)
+        if not accepted or self.intruders.intruded:
+            self.check_intruders()
+        return accepted
+
+    def steady_ns(self) -> int:
+        return round(self.wall_clock() * 1e9)
 
     def poll_intruders(self) -> None:
         """Steady timer: who publishes setpoints; hold while anyone unexpected does."""
-        before = tuple(n for w in self.intruder_watches for n in w.intruders)
-        now = self.now_ns()
         try:
-            for w in self.intruder_watches:
-                w.poll(self.publisher_query, now)
+            self.intruders.poll(self.publisher_query, self.steady_ns())
         except Exception as exc:  # the graph query failing (e.g. at shutdown) stops nothing
             self.get_logger().warning(f"intruder poll: {exc}", throttle_duration_sec=5.0)
             return
-        after = tuple(n for w in self.intruder_watches for n in w.intruders)
-        if after == before:
+        self.check_intruders()
+
+    def check_intruders(self) -> None:
+        """Act on an episode's start or end, and on the graph naming the intruder."""
+        named_before = self.intruders.named_wall_time
+        if not self.intruders.update(self.steady_ns()):
+            if self.intruders.intruded and self.intruders.named_wall_time != named_before:
+                for line in self.intruders.describe(self.steady_ns()):
+                    self.get_logger().error(line)
+                self.publish_diagnostics(self.diagnostics_stamp(), event=True)
             return
-        if after and not before:
-            self.intruder_wall_time = self.wall_time()
-        if after:
-            for w in self.intruder_watches:
-                if w.intruders:
-                    self.get_logger().error(w.message())
+        if self.intruders.intruded:
+            for line in self.intruders.describe(self.steady_ns()):
+                self.get_logger().error(f"{line}: its setpoints are ignored, holding")
             if self.is_lockstep:  # held anyway: the waiting states need no setpoint
                 for t in sorted(self.states):
                     if t in self.states:
@@ -1026,27 +1076,26 @@ class ControllerNode(GraphNode):
         )
 
     def intruders_status(self) -> DiagnosticStatus:
-        watches = self.intruder_watches
-        present = [w for w in watches if w.intruders]
-        if present:
-            message = "; ".join(w.message() for w in present)
+        monitor = self.intruders
+        now = self.steady_ns()
+        if monitor.intruded:
+            message = "; ".join(monitor.describe(now)) + ": its setpoints are ignored, holding"
         else:
             message = (
                 "only "
-                + ", ".join(f"{'/'.join(w.expected)} on {w.topic}" for w in watches)
+                + ", ".join(f"{'/'.join(w.expected)} on {t}" for t, w in monitor.watches.items())
                 + " publishing setpoints"
             )
-        wall = self.intruder_wall_time
         values: dict[str, object] = {
-            "topics": ", ".join(w.topic for w in watches),
-            "intruders": ", ".join(n for w in watches for n in w.intruders),
-            "ever_seen": ", ".join(n for w in watches for n in w.history),
-            "detections": sum(w.detections for w in watches),
-            "detected_wall_time": "" if wall is None else f"{wall:.6f}",
+            **monitor.values(now),
             "ignored_setpoints": self.ignored_setpoints,
         }
         return diagnostic_status(
-            "controller: intruders", "controller", ERROR if present else OK, message, values
+            "controller: intruders",
+            "controller",
+            ERROR if monitor.intruded else OK,
+            message,
+            values,
         )
 
 

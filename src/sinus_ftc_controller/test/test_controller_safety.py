@@ -284,6 +284,8 @@ def test_node_declares_the_safety_parameters(context: Any) -> None:
         "setpoint_timeout_s": 0.030,
         "state_timeout_periods": 3,
         "intruder_poll_s": 0.2,
+        "intruder_adopt_after_s": 0.25,
+        "intruder_clear_after_s": 0.5,
         "lockstep_setpoint_wait_s": 1.0,
         "lockstep_state_wait_s": 3.0,
         "recover_s": 0.3,
@@ -490,6 +492,47 @@ def test_intruder_is_reported_with_its_name_and_the_controller_holds(context: An
     cap.setpoint(3 * DT_NS)
     want = ref.command(3 * DT_NS, moving(3), ZERO, moving(1), ZERO)
     assert_array_equal(effort(cap.commands[3]), want)
+    cap.close()
+
+
+def test_an_intruders_setpoints_are_refused_from_the_first_one(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
+    """Told apart by publication sequence numbers, before the graph could name it: its
+    setpoint never becomes a reference, and the controller holds while it publishes."""
+    from sinus_robot_sim.conversions import joint_state
+
+    cap = Captured(context)
+    ref = twin(nominal)
+    cap.state(0, moving(0))
+    cap.node.on_setpoint(joint_state(0, Q_D, QD_D), 900)  # the bridge's stream
+    ref.command(0, moving(0), ZERO, Q_D, QD_D)
+    cap.state(DT_NS, moving(1))
+    cap.node.on_setpoint(joint_state(DT_NS, Q_D + 0.3, QD_D), 1)  # a second publisher's
+    level, message, values = cap.status("controller: intruders")
+    assert level == 2, message
+    assert "/slave/setpoint_js: a second publisher, not yet named by discovery" in message
+    assert values["refused_messages"] == "1" and values["named_wall_time"] == ""
+    # Held (answered at once, no setpoint needed), at the position of the hold.
+    want = ref.command(DT_NS, moving(1), ZERO, moving(1), ZERO, desired_acceleration=ZERO)
+    assert_array_equal(effort(cap.commands[1]), want)
+    assert cap.node.latest_setpoint is not None
+    assert_array_equal(cap.node.latest_setpoint[1], Q_D), "the intruder's setpoint was used"
+    # Quiet for intruder_clear_after_s: cleared by the next poll; the bridge's go on.
+    cap.wall += 0.6
+    cap.node.poll_intruders()
+    assert cap.status("controller: intruders")[0] == 0
+    cap.close()
+
+
+def test_a_second_master_is_seen_on_the_master_stream(context: Any) -> None:
+    cap = Captured(context)
+    cap.node.on_watched(MASTER_SETPOINT, 40)
+    assert not cap.node.intruders_present()
+    cap.node.on_watched(MASTER_SETPOINT, 41)
+    cap.node.on_watched(MASTER_SETPOINT, 3)  # numbered from 1: another writer
+    assert cap.node.intruders_present()
+    assert "intruders" in cap.node.hold_causes()
+    level, message, _ = cap.status("controller: intruders")
+    assert level == 2 and f"{MASTER_SETPOINT}: a second publisher" in message
     cap.close()
 
 

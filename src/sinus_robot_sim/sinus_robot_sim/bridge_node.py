@@ -35,6 +35,7 @@ changes, and every `truth_period_s` of message time.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -67,7 +68,13 @@ from sinus_robot_sim.link import (
     load_scenario_link,
 )
 from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.safety import status_of_gates
+from sinus_robot_sim.safety import (
+    SequenceGuard,
+    only_expected,
+    publisher_names,
+    sequence_number,
+    status_of_gates,
+)
 from sinus_robot_sim.slave import default_plant_path
 
 LINK_TRUTH_NAME = "fault truth: master link"
@@ -182,6 +189,16 @@ class BridgeNode(GraphNode):
             low=0.0001,
             high=0.1,
         )
+        adopt_after_s = self.declare(
+            "intruder_adopt_after_s",
+            0.25,
+            "On /slave/servo_jf and /master/setpoint_js, a new publisher is taken for the "
+            "restarted expected one when it starts this long after the last message of "
+            "the one before [s of wall time]; any other second publisher's messages are "
+            "not relayed.",
+            low=0.001,
+            high=60.0,
+        )
         faults: tuple[FaultSpec, ...] = ()
         link_faults: tuple[LinkFault, ...] = ()
         if scenario_file:
@@ -204,6 +221,13 @@ class BridgeNode(GraphNode):
                 (graph.PLANT_MEASURED_JS, ("position", "velocity", "effort")),
                 (graph.MASTER_SETPOINT_JS, ("position", "velocity")),
             )
+        }
+        # Relay only the expected publisher's messages: an intruder's (told apart by their
+        # publication sequence numbers) never reach the plant or the controller.
+        self.publisher_query = publisher_names(self)
+        self.sender_guards = {
+            topic: SequenceGuard(topic, round(float(adopt_after_s) * NS_PER_S), NS_PER_S)
+            for topic in (graph.SERVO_JF.name, graph.MASTER_SETPOINT_JS.name)
         }
         self.injector = FaultInjector(faults, int(seed))
         self.link = MasterLink(link_faults, int(seed))
@@ -230,7 +254,10 @@ class BridgeNode(GraphNode):
                 float(link_timer_s), self.on_link_timer, autostart=False
             )
         self.create_subscription(
-            JointState, graph.SERVO_JF.name, self.on_command, graph.SERVO_JF.qos
+            JointState,
+            graph.SERVO_JF.name,
+            lambda msg, info: self.on_command(msg, sequence_number(info)),
+            graph.SERVO_JF.qos,
         )
         self.create_subscription(
             JointState,
@@ -241,7 +268,7 @@ class BridgeNode(GraphNode):
         self.create_subscription(
             JointState,
             graph.MASTER_SETPOINT_JS.name,
-            self.on_setpoint,
+            lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
             graph.MASTER_SETPOINT_JS.qos,
         )
         summary = ", ".join(f"{f.kind} on {f.joint} at {f.onset_s:g} s" for f in faults)
@@ -260,8 +287,10 @@ class BridgeNode(GraphNode):
 
     # --- the three streams ----------------------------------------------------------------
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, msg: JointState, seq: int | None = None) -> None:
         topic = graph.SERVO_JF.name
+        if not self.expected_sender(topic, seq):
+            return
         accepted = self.accept(topic, msg)
         if accepted is None:
             return
@@ -296,8 +325,10 @@ class BridgeNode(GraphNode):
         if not self.lockstep():
             self.update_input_status(t_ns)
 
-    def on_setpoint(self, msg: JointState) -> None:
+    def on_setpoint(self, msg: JointState, seq: int | None = None) -> None:
         topic = graph.MASTER_SETPOINT_JS.name
+        if not self.expected_sender(topic, seq):
+            return
         accepted = self.accept(topic, msg)
         if accepted is None:
             return
@@ -339,6 +370,29 @@ class BridgeNode(GraphNode):
             self.link_timer.cancel()
 
     # --- shared -----------------------------------------------------------------------------
+
+    def expected_sender(self, topic: str, seq: int | None) -> bool:
+        """False for a message of a second publisher on `topic`: not relayed (the plant and
+        the controller, watching the same stream, hold and report it)."""
+        guard = self.sender_guards[topic]
+        expected = graph.EXPECTED_PUBLISHERS[topic]
+        if guard.accept(
+            seq,
+            time.monotonic_ns(),
+            lambda: only_expected(self.publisher_query, topic, expected),
+        ):
+            return True
+        if not guard.suspicious(time.monotonic_ns()):
+            # a new publisher after a silence, not relayed until the graph names it
+            self.get_logger().info(
+                f"new publisher on {topic}: waiting for the graph to name it",
+                throttle_duration_sec=1.0,
+            )
+            return False
+        self.get_logger().error(
+            f"{guard.message(time.monotonic_ns())}: not relayed", throttle_duration_sec=1.0
+        )
+        return False
 
     def accept(self, topic: str, msg: JointState) -> tuple[int, dict[str, FloatArray]] | None:
         """The gate's (stamp, channels) of a good message; None (counted) for a bad one."""

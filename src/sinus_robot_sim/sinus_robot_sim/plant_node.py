@@ -25,11 +25,16 @@ Fail safe (the slave holds still when in doubt, and says why on /diagnostics):
   its sender alive: the braking stops and the plant waits for the current step's
   command again, as long as commands keep coming.
 - Intruders: another node than the bridge publishing on /slave/plant/servo_jf, or than
-  the controller on /slave/servo_jf (polled every `intruder_poll_s` of wall time). While
-  one publishes, every command is ignored (a subscriber cannot tell messages apart by
-  publisher) and the plant brakes (lock-step: each awaited step is braked when its
-  command arrives, so the pace stays); `plant: commands` is ERROR naming the node, with
-  `detected_wall_time` (time.time() when first seen).
+  the controller on /slave/servo_jf. Seen two ways (safety.IntruderMonitor): by each
+  message's publication sequence number, from the intruder's first delivered message on
+  (the plant also listens to /slave/servo_jf, raw, for that alone; the bridge refuses the
+  intruder's messages there), and by the ROS graph, polled every `intruder_poll_s` of
+  wall time, which names the node. A message of the intruder's on /slave/plant/servo_jf
+  is refused, never applied. While an intruder publishes (and `intruder_clear_after_s`
+  after its last message) every command is ignored and the plant brakes (lock-step: each
+  awaited step is braked when its command arrives, so the pace stays); `plant: commands`
+  is ERROR naming the node (or saying discovery has not named it yet), with
+  `detected_wall_time` and `named_wall_time` (time.time()).
 
 /diagnostics: `plant: commands` and `plant: input`, at once on a change of level and
 every `diagnostics_period_s` of the plant's time (stamped with it: in lock-step the stamp
@@ -90,22 +95,6 @@ def default_plant_file() -> str:
 WATCHED_TOPICS = (graph.PLANT_SERVO_JF.name, graph.SERVO_JF.name)
 COMMANDS_STATUS = "plant: commands"
 INPUT_STATUS = "plant: input"
-
-
-#: What the ROS graph reports for an endpoint whose node discovery has not named yet.
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
-
-
-def named_publishers(query: safety.PublisherQuery) -> safety.PublisherQuery:
-    """`query` without the publishers whose node is not named yet. Discovery tells an
-    endpoint before its node (for a moment at start-up, or when a node restarts), and such
-    a publisher is usually the expected one: taking it for an intruder would brake a
-    healthy run. A real intruder is named, and caught, at a later poll."""
-
-    def query_named(topic: str) -> list[str]:
-        return [n for n in query(topic) if UNKNOWN_NODE not in n]
-
-    return query_named
 
 
 class PlantNode(GraphNode):
@@ -197,6 +186,23 @@ class PlantNode(GraphNode):
             low=0.01,
             high=60.0,
         )
+        adopt_after_s = self.declare(
+            "intruder_adopt_after_s",
+            0.25,
+            "A new publisher on a command stream is taken for the restarted expected one "
+            "when it starts this long after the last message of the one before [s of wall "
+            "time]; any other second publisher is an intruder.",
+            low=0.001,
+            high=60.0,
+        )
+        clear_after_s = self.declare(
+            "intruder_clear_after_s",
+            0.5,
+            "An intruder known from its messages is gone this long after its last one [s "
+            "of wall time].",
+            low=0.001,
+            high=60.0,
+        )
         self.diagnostics_period_s = self.declare(
             "diagnostics_period_s",
             1.0,
@@ -245,7 +251,7 @@ class PlantNode(GraphNode):
         self.wall_clock: Callable[[], float] = time.monotonic
         self.intruder_clock: Callable[[], float] = time.time
         self.clock_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
-        self.publisher_query: safety.PublisherQuery = named_publishers(safety.publisher_names(self))
+        self.publisher_query: safety.PublisherQuery = safety.publisher_names(self)
         self.gate = InputGate(
             graph.PLANT_SERVO_JF.name,
             ("effort",),
@@ -253,11 +259,12 @@ class PlantNode(GraphNode):
         )
         timeout_s = self.lockstep_wait_s if self.lockstep() else self.command_timeout_s
         self.watchdog = safety.Watchdog("commands", round(timeout_s * 1e9))
-        self.intruder_watches = [
-            safety.IntruderWatch(topic, graph.EXPECTED_PUBLISHERS[topic])
-            for topic in WATCHED_TOPICS
-        ]
-        self.first_seen: dict[str, float] = {}  # intruder -> intruder_clock() when seen
+        self.intruders = safety.IntruderMonitor(
+            {topic: graph.EXPECTED_PUBLISHERS[topic] for topic in WATCHED_TOPICS},
+            adopt_after_ns=round(float(adopt_after_s) * 1e9),
+            clear_after_ns=round(float(clear_after_s) * 1e9),
+            epoch=lambda: self.intruder_clock(),
+        )
         self.pacing = False  # lock-step: braking one step per lockstep_brake_period_s
         self.braked_steps = 0
         self.ignored_commands = 0  # good commands ignored while an intruder publishes
@@ -270,7 +277,18 @@ class PlantNode(GraphNode):
         self.pub_backbone = self.counted_publisher(graph.PLANT_BACKBONE, MarkerArray)
         self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
         self.create_subscription(
-            JointState, graph.PLANT_SERVO_JF.name, self.on_command, graph.PLANT_SERVO_JF.qos
+            JointState,
+            graph.PLANT_SERVO_JF.name,
+            lambda msg, info: self.on_command(msg, safety.sequence_number(info)),
+            graph.PLANT_SERVO_JF.qos,
+        )
+        # The controller's stream, as it reaches the bridge: only who sends it matters here.
+        self.create_subscription(
+            JointState,
+            graph.SERVO_JF.name,
+            lambda _raw, info: self.on_watched(graph.SERVO_JF.name, safety.sequence_number(info)),
+            graph.SERVO_JF.qos,
+            raw=True,
         )
         self.create_service(Trigger, graph.PLANT_START_SERVICE, self.on_start)
         # Wall-clock timers: /clock stands still while the plant waits for a command.
@@ -302,7 +320,7 @@ class PlantNode(GraphNode):
 
     @property
     def intruded(self) -> bool:
-        return any(w.intruders for w in self.intruder_watches)
+        return self.intruders.intruded
 
     def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.started:
@@ -325,8 +343,11 @@ class PlantNode(GraphNode):
 
     # --- commands -------------------------------------------------------------------------
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, msg: JointState, seq: int | None = None) -> None:
+        """A message on /slave/plant/servo_jf with its publication sequence number."""
         topic = graph.PLANT_SERVO_JF.name
+        if not self.on_watched(topic, seq):
+            return  # an intruder's: never applied, nor checked against the gate's order
         lockstep = self.lockstep()
         stamp = self._readable_stamp(msg)
         now_ns: int | None
@@ -458,26 +479,33 @@ class PlantNode(GraphNode):
 
     # --- intruders ------------------------------------------------------------------------
 
+    def on_watched(self, topic: str, seq: int | None) -> bool:
+        """A message on a watched command stream: True when the expected node sent it."""
+        accepted = self.intruders.on_message(topic, seq, self.wall_ns(), self.publisher_query)
+        if not accepted or self.intruded:
+            self.check_intruders()
+        return accepted
+
     def poll_intruders(self) -> None:
         """Steady-clock timer: who else publishes on the command streams?"""
-        now = self.intruder_clock()
-        before = {n for w in self.intruder_watches for n in w.intruders}
-        for watch in self.intruder_watches:
-            watch.poll(self.publisher_query, round(now * 1e9))
-        current = {n for w in self.intruder_watches for n in w.intruders}
-        if current - before:
+        self.intruders.poll(self.publisher_query, self.wall_ns())
+        self.check_intruders()
+
+    def check_intruders(self) -> None:
+        """Act on an episode's start or end, and on the graph naming the intruder."""
+        named_before = self.intruders.named_wall_time
+        if not self.intruders.update(self.wall_ns()):
+            if self.intruded and self.intruders.named_wall_time != named_before:
+                self.get_logger().error("; ".join(self.intruders.describe(self.wall_ns())))
+                self.update_diagnostics(None if self.lockstep() else self.clock_ns())
+            return
+        if self.intruded:
             self.got_command = False  # real time: afterwards, only a fresh command moves
-        for name in sorted(current - before):
-            self.first_seen[name] = now
-            self.get_logger().error(
-                f"intruder {name} publishing on the slave's commands: ignoring all "
-                "commands, braking"
-            )
-        for name in sorted(before - current):
-            self.first_seen.pop(name, None)
-            self.get_logger().warning(f"intruder {name} gone: commands accepted again")
-        if current != before:
-            self.update_diagnostics(None if self.lockstep() else self.clock_ns())
+            for line in self.intruders.describe(self.wall_ns()):
+                self.get_logger().error(f"{line}: ignoring all commands, braking")
+        else:
+            self.get_logger().warning("intruders gone: commands accepted again")
+        self.update_diagnostics(None if self.lockstep() else self.clock_ns())
 
     # --- state and diagnostics ------------------------------------------------------------
 
@@ -501,29 +529,17 @@ class PlantNode(GraphNode):
         """`plant: commands`: ERROR (intruder) before STALE (silence) before OK. Its
         values depend on the wall clock only when it is not OK, so a healthy lock-step
         run publishes the same statuses every time."""
-        watches = self.intruder_watches
+        wall_ns = self.wall_ns()
         values: dict[str, object] = {
             "mode": "lockstep" if self.lockstep() else "realtime",
             "timeout_ms": self.watchdog.timeout_ns * 1e-6,
             "trips": self.watchdog.trips,
             "braked_steps": self.braked_steps,
             "ignored_commands": self.ignored_commands,
-            "watched": ", ".join(w.topic for w in watches),
-            "intruders": ", ".join(n for w in watches for n in w.intruders),
-            "ever_seen": ", ".join(n for w in watches for n in w.history),
-            "detections": sum(w.detections for w in watches),
+            **self.intruders.values(wall_ns),
         }
-        intruding = [w for w in watches if w.intruders]
-        if intruding:
-            seen = [
-                self.first_seen[n] for w in intruding for n in w.intruders if n in self.first_seen
-            ]
-            values["detected_wall_time"] = min(seen) if seen else ""
-            text = "; ".join(
-                f"intruder on {w.topic}: {', '.join(w.intruders)} "
-                f"(expected {', '.join(w.expected)})"
-                for w in intruding
-            )
+        if self.intruded:
+            text = "; ".join(self.intruders.describe(wall_ns))
             return safety.ERROR, f"{text}: commands ignored, braking", values
         if self.watchdog.tripped:
             _, text, watchdog_values = safety.status_of_watchdog(self.watchdog, now_ns)
@@ -539,11 +555,10 @@ class PlantNode(GraphNode):
         if not self.started:
             return
         t = max(0, self.t_ns - self.dt_ns) if t_ns is None else t_ns
-        watches = self.intruder_watches
         key = (
             self.commands_level(),
             safety.WARN if self.gate.dropped else safety.OK,
-            tuple(n for w in watches for n in w.intruders),
+            tuple(self.intruders.names()),
         )
         if key == self.last_diagnostics_key and t < self.next_diagnostics_ns:
             return
@@ -574,7 +589,12 @@ class PlantNode(GraphNode):
                     "braked_steps": self.braked_steps,
                     "ignored_commands": self.ignored_commands,
                     "watchdog_trips": self.watchdog.trips,
-                    "intruders_seen": [n for w in self.intruder_watches for n in w.history],
+                    "intruders_seen": [
+                        n for w in self.intruders.watches.values() for n in w.history
+                    ],
+                    "intruder_messages_refused": sum(
+                        g.foreign for g in self.intruders.guards.values()
+                    ),
                 }
             )
             path.write_text(json.dumps(data, indent=2, sort_keys=True))

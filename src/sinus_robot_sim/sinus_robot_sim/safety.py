@@ -68,7 +68,9 @@ class Watchdog:
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
-#: A graph query: the node names (with namespace, e.g. "/master") publishing on a topic.
+#: A graph query: the node names (with namespace, e.g. "/master") publishing on a topic,
+#: one per endpoint; an endpoint whose node discovery has not named yet has a name
+#: containing UNKNOWN_NODE.
 PublisherQuery = Callable[[str], Sequence[str]]
 
 
@@ -77,15 +79,20 @@ def publisher_names(node: object) -> PublisherQuery:
 
     def query(topic: str) -> list[str]:
         infos = node.get_publishers_info_by_topic(topic)  # type: ignore[attr-defined]
-        # An endpoint discovery has not yet tied to its node is no intruder (yet): DDS
-        # announces endpoints before the participant's node names.
-        return [
-            _full_name(i.node_namespace, i.node_name)
-            for i in infos
-            if UNKNOWN_NODE not in i.node_name
-        ]
+        return [_full_name(i.node_namespace, i.node_name) for i in infos]
 
     return query
+
+
+def _expected(name: str, expected: Iterable[str]) -> bool:
+    return name.rsplit("/", 1)[-1] in tuple(expected)
+
+
+def only_expected(query: PublisherQuery, topic: str, expected: Iterable[str]) -> bool:
+    """True when the graph shows publishers on `topic`, every one of them named and
+    expected: what a restarted node's new stream waits for before it is adopted."""
+    names = list(query(topic))
+    return bool(names) and all(UNKNOWN_NODE not in n and _expected(n, expected) for n in names)
 
 
 def _full_name(namespace: str, name: str) -> str:
@@ -107,8 +114,10 @@ class IntruderWatch:
     def poll(self, query: PublisherQuery, now_ns: int) -> bool:
         """Look at the graph; True while an intruder publishes. New intruders are counted
         and remembered in `history` (by name) with the time they were first seen."""
-        names = sorted(set(query(self.topic)))
-        intruders = tuple(n for n in names if n.rsplit("/", 1)[-1] not in self.expected)
+        # An endpoint discovery has not yet tied to its node is no intruder by name (yet):
+        # DDS announces endpoints before the participant's node names.
+        names = sorted({n for n in query(self.topic) if UNKNOWN_NODE not in n})
+        intruders = tuple(n for n in names if not _expected(n, self.expected))
         new = [n for n in intruders if n not in self.intruders]
         if new:
             self.detections += len(new)
@@ -124,6 +133,233 @@ class IntruderWatch:
             f"intruder on {self.topic}: {', '.join(self.intruders)} "
             f"(expected {', '.join(self.expected)}); its messages are ignored, holding"
         )
+
+
+#: What the middleware gives as a message's publication sequence number when it has none.
+SEQUENCE_UNKNOWN = 0
+
+
+def sequence_number(info: object) -> int | None:
+    """The publication sequence number in an rclpy message info (a subscription callback
+    taking two arguments gets one), None when there is none."""
+    try:
+        value = info.get("publication_sequence_number")  # type: ignore[attr-defined]
+    except AttributeError:
+        return None
+    return value if isinstance(value, int) else None
+
+
+@dataclass
+class _Stream:
+    """One publisher's messages as the guard sees them: DDS numbers each writer's
+    messages 1, 2, 3, ... (a lost message leaves a gap, the order never goes back)."""
+
+    last_seq: int
+    first_ns: int
+    last_ns: int
+
+
+@dataclass
+class SequenceGuard:
+    """Tells, message by message, the expected publisher's messages on `topic` from any
+    other's, by their publication sequence numbers (rclpy's message info); no discovery
+    needed, so it works from an intruder's first delivered message.
+
+    A message continues, of the streams whose last number is below its own, the one
+    with the largest last number, or starts a new stream; streams other than the adopted
+    one are forgotten after `clear_after_ns` of silence (a dead stream's numbers must not
+    catch a live one's). The first stream is adopted (taken for the expected publisher). A new
+    stream replaces it only when it began after the adopted one had been silent for
+    `adopt_after_ns` and `confirm` (the graph: only the expected node publishes there,
+    named) agrees: a restarted node, whose messages are refused, without suspicion, until
+    then (the replaced stream is forgotten). Any other stream is foreign: its messages
+    are refused, and the guard is suspicious until none came for `clear_after_ns`. A new
+    stream that began while the adopted one paused is foreign as soon as the adopted one
+    is heard again. Times are the caller's (a steady wall clock).
+
+    What it cannot tell: a second publisher that sent more messages than the expected one
+    before it was first heard (its numbers then run above the adopted stream's and
+    continue it), and an intruder that is already publishing when the guard starts, or
+    starts while the expected publisher is gone; the graph's watch (IntruderWatch) names
+    those.
+    """
+
+    topic: str
+    adopt_after_ns: int
+    clear_after_ns: int
+    max_streams: int = 8
+    streams: list[_Stream] = field(default_factory=list)
+    adopted: _Stream | None = None
+    foreign: int = 0  # messages refused
+    detections: int = 0  # suspicious episodes begun
+    adoptions: int = 0  # streams taken over from a silent one (restarts)
+    waiting: int = 0  # messages of a new stream refused until the graph confirmed it
+    suspect_since_ns: int | None = None
+    last_foreign_ns: int | None = None
+
+    def accept(
+        self, seq: int | None, now_ns: int, confirm: Callable[[], bool] | None = None
+    ) -> bool:
+        """True for a message of the adopted stream (or one without a sequence number).
+        `confirm` (None: always) is asked before a new stream replaces a silent one."""
+        if seq is None or seq == SEQUENCE_UNKNOWN or seq < 0:
+            return True
+        # Streams other than the adopted one are forgotten after clear_after_ns of silence:
+        # a dead one's numbers must not catch a live one's.
+        self.streams = [
+            s
+            for s in self.streams
+            if s is self.adopted or now_ns - s.last_ns <= self.clear_after_ns
+        ]
+        below = [s for s in self.streams if s.last_seq < seq]
+        # the largest last number; on a tie, the adopted stream
+        stream = max(below, key=lambda s: (s.last_seq, s is self.adopted)) if below else None
+        if stream is None:
+            stream = _Stream(seq, now_ns, now_ns)
+            self.streams.append(stream)
+            if len(self.streams) > self.max_streams:  # forget the longest silent one
+                oldest = min(
+                    (s for s in self.streams if s is not self.adopted), key=lambda s: s.last_ns
+                )
+                self.streams.remove(oldest)
+        stream.last_seq = seq
+        stream.last_ns = now_ns
+        if self.adopted is None:
+            self.adopted = stream
+        elif (
+            stream is not self.adopted
+            and stream.first_ns - self.adopted.last_ns > self.adopt_after_ns
+        ):
+            if confirm is not None and not confirm():
+                self.waiting += 1
+                return False
+            self.streams.remove(self.adopted)
+            self.adopted = stream
+            self.adoptions += 1
+        if stream is self.adopted:
+            return True
+        if not self.suspicious(now_ns):
+            self.detections += 1
+            self.suspect_since_ns = now_ns
+        self.foreign += 1
+        self.last_foreign_ns = now_ns
+        return False
+
+    def suspicious(self, now_ns: int) -> bool:
+        """True while foreign messages come (until clear_after_ns after the last one)."""
+        return (
+            self.last_foreign_ns is not None
+            and now_ns - self.last_foreign_ns <= self.clear_after_ns
+        )
+
+    def message(self, now_ns: int) -> str:
+        if not self.suspicious(now_ns):
+            return f"one publisher on {self.topic}"
+        return f"a second publisher on {self.topic}: {self.foreign} of its messages refused"
+
+
+class IntruderMonitor:
+    """A node's watch over the streams only one node may publish, from both sides: each
+    message's sequence number (SequenceGuard: at once, and it sorts the intruder's
+    messages out) and the ROS graph (IntruderWatch: the intruder's name, once discovery
+    tells it). Intruded while either sees one.
+
+    `now_ns` is a steady wall clock; `epoch` (s since the epoch) dates the episode's
+    detection and naming for the statuses (`detected_wall_time`, `named_wall_time`).
+    """
+
+    def __init__(
+        self,
+        expected: dict[str, tuple[str, ...]],
+        *,
+        adopt_after_ns: int,
+        clear_after_ns: int,
+        epoch: Callable[[], float],
+    ) -> None:
+        self.watches = {t: IntruderWatch(t, names) for t, names in expected.items()}
+        self.guards = {t: SequenceGuard(t, adopt_after_ns, clear_after_ns) for t in expected}
+        self.epoch = epoch
+        self.intruded = False
+        self.episodes = 0
+        self.detected_wall_time: float | None = None
+        self.named_wall_time: float | None = None
+
+    def on_message(
+        self, topic: str, seq: int | None, now_ns: int, query: PublisherQuery | None = None
+    ) -> bool:
+        """A message on `topic` came with publication sequence number `seq`: True when it
+        is the expected publisher's (to be used), False for an intruder's, or a new
+        publisher's the graph (`query`) has not confirmed yet (refused)."""
+        expected = self.watches[topic].expected
+        confirm = None if query is None else (lambda: only_expected(query, topic, expected))
+        return self.guards[topic].accept(seq, now_ns, confirm)
+
+    def poll(self, query: PublisherQuery, now_ns: int) -> None:
+        for watch in self.watches.values():
+            watch.poll(query, now_ns)
+
+    def present(self, now_ns: int) -> bool:
+        return any(w.intruders for w in self.watches.values()) or any(
+            g.suspicious(now_ns) for g in self.guards.values()
+        )
+
+    def update(self, now_ns: int) -> bool:
+        """Bring `intruded` up to date; True when it changed (an episode began or ended)."""
+        present = self.present(now_ns)
+        if present and self.named_wall_time is None and self.names():
+            self.named_wall_time = self.epoch()
+        if present == self.intruded:
+            return False
+        self.intruded = present
+        if present:
+            self.episodes += 1
+            self.detected_wall_time = self.epoch()
+            self.named_wall_time = self.detected_wall_time if self.names() else None
+        else:
+            self.detected_wall_time = self.named_wall_time = None
+        return True
+
+    def names(self) -> list[str]:
+        return [n for w in self.watches.values() for n in w.intruders]
+
+    def describe(self, now_ns: int) -> list[str]:
+        """One line per intruded topic: the intruders' names, or that discovery has not
+        named the second publisher yet."""
+        lines = []
+        for topic, watch in self.watches.items():
+            expected = ", ".join(watch.expected)
+            if watch.intruders:
+                lines.append(
+                    f"intruder on {topic}: {', '.join(watch.intruders)} (expected {expected})"
+                )
+            elif self.guards[topic].suspicious(now_ns):
+                lines.append(
+                    f"intruder on {topic}: a second publisher, not yet named by discovery "
+                    f"(expected {expected})"
+                )
+        if not lines and self.intruded:  # stopped since the last update: clearing
+            lines.append("the intruder's messages stopped")
+        return lines
+
+    def values(self, now_ns: int) -> dict[str, object]:
+        def stamp(t: float | None) -> str:
+            return "" if t is None else f"{t:.6f}"
+
+        guards = self.guards.values()
+        return {
+            "watched": ", ".join(self.watches),
+            "intruders": ", ".join(self.names()),
+            "unnamed_on": ", ".join(
+                t
+                for t, g in self.guards.items()
+                if g.suspicious(now_ns) and not self.watches[t].intruders
+            ),
+            "ever_seen": ", ".join(n for w in self.watches.values() for n in w.history),
+            "detections": self.episodes,
+            "refused_messages": sum(g.foreign for g in guards),
+            "detected_wall_time": stamp(self.detected_wall_time),
+            "named_wall_time": stamp(self.named_wall_time),
+        }
 
 
 def status_of_watchdog(w: Watchdog, now_ns: int) -> tuple[int, str, dict[str, object]]:

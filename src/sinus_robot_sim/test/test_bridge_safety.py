@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from numpy.testing import assert_array_equal
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.time import Time
@@ -247,6 +248,25 @@ def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(context:
     assert statuses[0][2]["accepted"] == "3"  # state, setpoint, command of stamp 0
     assert statuses[1][2]["dropped_malformed"] == "1"
     assert "non-finite" in statuses[1][2]["last_error"]
+    bridge.node.destroy_node()
+
+
+def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any) -> None:
+    """Told apart by publication sequence numbers: a second controller's or master's
+    messages never reach the plant or the controller; they are not bad input either."""
+    bridge = Captured(context)
+    bridge.node.on_measured(joint_state(0, Q, V, TAU))
+    bridge.node.on_setpoint(bridge.setpoint(0), 7000)
+    bridge.node.on_command(joint_state(0, effort=U), 6000)
+    bridge.node.on_setpoint(bridge.setpoint(DT, Q + 0.5), 1)  # a second master
+    bridge.node.on_command(joint_state(DT, effort=-U), 1)  # a second controller
+    assert len(bridge.setpoints) == 1 and len(bridge.commands) == 1
+    assert not any(bridge.node.dropped.values())
+    bridge.node.on_measured(joint_state(DT, Q, V, TAU))
+    bridge.node.on_setpoint(bridge.setpoint(DT), 7001)
+    bridge.node.on_command(joint_state(DT, effort=U), 6001)
+    assert len(bridge.setpoints) == 2 and len(bridge.commands) == 2
+    assert_array_equal(bridge.commands[-1].effort, U)
     bridge.node.destroy_node()
 
 

@@ -28,7 +28,6 @@ from sinus_robot_sim.plant_node import (
     COMMANDS_STATUS,
     INPUT_STATUS,
     PlantNode,
-    named_publishers,
 )
 from sinus_robot_sim.slave import default_plant_path, seeded_slave
 from std_srvs.srv import Trigger
@@ -137,6 +136,8 @@ def test_the_safety_parameters_are_declared_with_ranges(context: Any) -> None:
         "command_timeout_s": (0.030, 0.001, 10.0),
         "lockstep_command_wait_s": (2.0, 0.001, 60.0),
         "intruder_poll_s": (0.2, 0.01, 60.0),
+        "intruder_adopt_after_s": (0.25, 0.001, 60.0),
+        "intruder_clear_after_s": (0.5, 0.001, 60.0),
         "diagnostics_period_s": (1.0, 0.001, 3600.0),
     }
     for name, (default, low, high) in expected.items():
@@ -405,7 +406,7 @@ def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: A
     first = cap.epoch
     cap.epoch += 0.2
     cap.node.poll_intruders()  # still there: first seen at the same time
-    assert cap.node.commands_status(0)[2]["detected_wall_time"] == first
+    assert float(cap.node.commands_status(0)[2]["detected_wall_time"]) == first
     cap.graph[graph.SERVO_JF.name].remove("/rogue")
     cap.node.poll_intruders()
     level, _, values = cap.status(COMMANDS_STATUS)
@@ -416,19 +417,81 @@ def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: A
     cap.close()
 
 
-def test_a_publisher_discovery_has_not_named_yet_is_no_intruder(context: Any) -> None:
+def test_an_intruder_is_refused_from_its_first_message_before_the_graph_names_it(
+    context: Any,
+) -> None:
     cap = Captured(context)
-    unknown = "_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_"
-    cap.graph = {graph.PLANT_SERVO_JF.name: [unknown], graph.SERVO_JF.name: ["/controller"]}
-    cap.node.publisher_query = named_publishers(lambda topic: list(cap.graph.get(topic, [])))
+    twin = Twin()
     cap.start()
+    cap.node.on_command(joint_state(0, effort=TAU), 1000)  # the bridge's 1000th message
+    twin.step(TAU)
+    # A second publisher (a new writer numbers from 1) sends step 1's command first.
+    cap.node.on_command(joint_state(DT_NS, effort=TAU2), 1)
+    assert cap.node.step_index == 1, "an intruder's command was applied"
+    level, message, values = cap.status(COMMANDS_STATUS)
+    assert level == ERROR, message
+    assert "/slave/plant/servo_jf: a second publisher, not yet named by discovery" in message
+    assert values["refused_messages"] == "1"
+    assert float(values["detected_wall_time"]) == cap.epoch and values["named_wall_time"] == ""
+    cap.node.on_command(joint_state(DT_NS, effort=TAU), 1001)  # the bridge's: braked
+    twin.step(None)
+    assert cap.node.step_index == 2 and cap.node.ignored_commands == 1
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    # The graph names it later.
+    detected = cap.epoch
+    cap.epoch += 0.3
+    cap.wall += 0.1
+    cap.graph[graph.PLANT_SERVO_JF.name].append("/rogue")
     cap.node.poll_intruders()
-    assert not cap.node.intruded
+    level, message, values = cap.status(COMMANDS_STATUS)
+    assert level == ERROR and "/slave/plant/servo_jf: /rogue (expected bridge)" in message
+    assert float(values["detected_wall_time"]) == detected
+    assert float(values["named_wall_time"]) == cap.epoch
+    # It leaves the graph and its messages stop: clear intruder_clear_after_s after the last.
+    cap.graph[graph.PLANT_SERVO_JF.name].remove("/rogue")
+    cap.node.poll_intruders()
+    assert cap.node.intruded  # its last message was 0.1 s ago
+    cap.wall += 0.45
+    cap.node.poll_intruders()
+    level, _, values = cap.status(COMMANDS_STATUS)
+    assert level == OK and values["ever_seen"] == "/rogue"
+    cap.node.on_command(joint_state(2 * DT_NS, effort=TAU2), 1002)
+    twin.step(TAU2)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    cap.close()
+
+
+def test_a_second_controller_is_seen_on_its_stream_before_the_bridge(context: Any) -> None:
+    """The plant listens to /slave/servo_jf (the bridge does not relay an intruder's
+    messages there) and brakes at a second publisher's first message."""
+    cap = Captured(context)
+    twin = Twin()
+    cap.start()
+    cap.node.on_watched(graph.SERVO_JF.name, 500)
     cap.command(0, TAU)
-    assert cap.node.braked_steps == 0 and cap.node.step_index == 1
-    cap.graph[graph.PLANT_SERVO_JF.name] = ["/bridge", "/rogue"]  # named: caught
-    cap.node.poll_intruders()
-    assert cap.node.intruded and "/rogue" in cap.status(COMMANDS_STATUS)[1]
+    twin.step(TAU)
+    assert not cap.node.intruded
+    cap.node.on_watched(graph.SERVO_JF.name, 1)  # a second controller
+    assert cap.node.intruded
+    assert "/slave/servo_jf: a second publisher" in cap.status(COMMANDS_STATUS)[1]
+    cap.command(1, TAU)
+    twin.step(None)
+    assert_array_equal(cap.node.plant.q, twin.plant.q)
+    cap.close()
+
+
+def test_a_restarted_controller_is_taken_over_without_an_alarm(context: Any) -> None:
+    cap = Captured(context)
+    cap.start()
+    for seq in range(1, 4):
+        cap.node.on_watched(graph.SERVO_JF.name, seq + 700)
+        cap.command(seq - 1, TAU)
+    cap.wall += 3.0  # killed; its successor numbers from 1 again, seconds later
+    for seq in range(1, 4):
+        cap.node.on_watched(graph.SERVO_JF.name, seq)
+        cap.command(seq + 2, TAU)
+    assert not cap.node.intruded and cap.node.braked_steps == 0
+    assert cap.node.intruders.guards[graph.SERVO_JF.name].adoptions == 1
     cap.close()
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from hypothesis import given
+from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 from sinus_robot_sim.conversions import MessageError, time_msg
 from sinus_robot_sim.input_checks import InputGate
@@ -14,7 +16,9 @@ from sinus_robot_sim.safety import (
     STALE,
     WARN,
     IntruderWatch,
+    SequenceGuard,
     Watchdog,
+    only_expected,
     publisher_names,
     status_of_gates,
     status_of_intruders,
@@ -89,9 +93,17 @@ class _Node:
         return self.infos
 
 
-def test_publisher_names_skip_endpoints_discovery_has_not_named_yet() -> None:
+def test_an_endpoint_discovery_has_not_named_yet_is_no_intruder_by_name() -> None:
     node = _Node([_Info("/", "controller"), _Info("/", "_NODE_NAME_UNKNOWN_"), _Info("/a", "b")])
-    assert publisher_names(node)("/slave/servo_jf") == ["/controller", "/a/b"]
+    query = publisher_names(node)
+    assert query("/slave/servo_jf") == ["/controller", "/_NODE_NAME_UNKNOWN_", "/a/b"]
+    watch = IntruderWatch("/slave/servo_jf", ("controller",))
+    assert watch.poll(query, 0) and watch.intruders == ("/a/b",)
+    # ... but nor is the graph's word that only the expected node publishes
+    assert not only_expected(query, "/slave/servo_jf", ("controller", "b"))
+    named = publisher_names(_Node([_Info("/", "controller"), _Info("/", "controller")]))
+    assert only_expected(named, "/slave/servo_jf", ("controller",))
+    assert not only_expected(publisher_names(_Node([])), "/slave/servo_jf", ("controller",))
 
 
 def _state(t_ns: int, position: list[float]) -> JointState:
@@ -116,3 +128,135 @@ def test_gate_status_is_ok_until_a_drop_then_warns_naming_the_last() -> None:
     assert level == WARN
     assert values["dropped"] == 1 and values["dropped_malformed"] == 1
     assert "/slave/measured_js" in message and "dropped 1" in message
+
+
+# ------------------------------------------------------------------ sequence guard
+
+
+def _guard() -> SequenceGuard:
+    return SequenceGuard("/slave/servo_jf", adopt_after_ns=250 * MS, clear_after_ns=500 * MS)
+
+
+def test_sequence_guard_refuses_a_second_publisher_from_its_first_message() -> None:
+    g = _guard()
+    assert all(g.accept(seq, seq * MS) for seq in range(1, 1001))
+    assert not g.suspicious(1000 * MS)
+    assert not g.accept(1, 1000 * MS)  # a new writer numbers from 1: not the expected one
+    assert g.suspicious(1000 * MS) and g.detections == 1 and g.foreign == 1
+    assert g.accept(1001, 1001 * MS)  # the expected publisher goes on being heard
+    assert not g.accept(2, 1002 * MS)
+    assert g.foreign == 2 and g.detections == 1  # one episode
+    assert "second publisher on /slave/servo_jf" in g.message(1002 * MS)
+    # The intruder stops: suspicious for clear_after_ns more, then clear by itself.
+    assert g.suspicious(1502 * MS) and not g.suspicious(1503 * MS)
+    assert g.message(1503 * MS) == "one publisher on /slave/servo_jf"
+
+
+def test_sequence_guard_takes_over_a_restarted_publisher_without_suspicion() -> None:
+    g = _guard()
+    for seq in range(1, 101):
+        assert g.accept(seq, seq * MS)
+    # Killed at 100 ms; a new writer (numbered from 1) is first heard 2 s later.
+    assert all(g.accept(seq, 2100 * MS + seq * MS) for seq in range(1, 50))
+    assert g.adoptions == 1 and g.foreign == 0 and not g.suspicious(2200 * MS)
+
+
+def test_a_restarted_publisher_stays_adopted_when_its_numbers_pass_its_predecessors() -> None:
+    g = _guard()
+    for seq in range(1, 501):  # killed after 500 messages
+        assert g.accept(seq, seq * MS)
+    # Its successor, seconds later, numbers from 1 and soon passes 500.
+    assert all(g.accept(seq, 3000 * MS + seq * MS) for seq in range(1, 1200))
+    assert g.foreign == 0 and g.adoptions == 1
+
+
+def test_a_dead_intruders_numbers_do_not_catch_the_expected_stream() -> None:
+    g = _guard()
+    assert g.accept(1000, 0)
+    for seq in range(1, 301):  # an intruder's 300 messages while the expected one lives
+        assert not g.accept(seq, seq * MS)
+    # Long after the intruder died, the expected one restarts (from 1) and, losing every
+    # other message, jumps over where the intruder stopped (299 -> 301).
+    assert all(g.accept(seq, 5000 * MS + seq * MS) for seq in range(1, 700, 2))
+    assert g.foreign == 300 and g.adoptions == 1
+
+
+def test_a_new_publisher_after_a_pause_waits_for_the_graph_and_is_caught_on_resume() -> None:
+    """In lock-step every stream pauses while the loop waits: a second publisher first
+    heard during such a pause is not taken for a restart unless the graph says so, and
+    once the expected one is heard again it is an intruder."""
+    g = _guard()
+    for seq in range(1, 101):
+        assert g.accept(seq, seq * MS)
+    graph_ok = False
+    # The loop pauses 1 s; a second publisher starts meanwhile; discovery has not named it.
+    assert not g.accept(1, 1100 * MS, lambda: graph_ok)
+    assert not g.accept(2, 1101 * MS, lambda: graph_ok)
+    assert g.waiting == 2 and not g.suspicious(1101 * MS) and g.adoptions == 0
+    assert g.accept(101, 1102 * MS, lambda: graph_ok)  # the expected one resumes
+    assert not g.accept(3, 1103 * MS, lambda: True)  # now plainly a second publisher
+    assert g.suspicious(1103 * MS) and g.adoptions == 0
+
+
+def test_a_restart_is_adopted_once_the_graph_names_the_expected_node() -> None:
+    g = _guard()
+    for seq in range(1, 101):
+        assert g.accept(seq, seq * MS)
+    named = [False]
+    assert not g.accept(1, 3000 * MS, lambda: named[0])  # endpoint not named yet
+    named[0] = True
+    assert g.accept(2, 3001 * MS, lambda: named[0])
+    assert g.adoptions == 1 and g.waiting == 1 and g.foreign == 0
+
+
+def test_sequence_guard_does_not_hand_over_to_an_intruder_when_the_expected_one_dies() -> None:
+    g = _guard()
+    for seq in range(100, 200):
+        assert g.accept(seq, seq * MS)
+    assert not g.accept(1, 199 * MS)  # an intruder, heard while the expected one lives
+    # The expected publisher dies at 199 ms; the intruder goes on: still refused.
+    assert not any(g.accept(seq, 199 * MS + seq * 10 * MS) for seq in range(2, 100))
+    assert g.adoptions == 0 and g.suspicious(1200 * MS)
+
+
+def test_sequence_guard_accepts_messages_without_a_sequence_number() -> None:
+    g = _guard()
+    assert g.accept(None, 0) and g.accept(0, 1) and g.accept(0, 2)
+    assert g.foreign == 0 and g.adopted is None
+
+
+def test_sequence_guard_forgets_old_streams_but_never_the_adopted_one() -> None:
+    g = SequenceGuard("/t", adopt_after_ns=10**12, clear_after_ns=MS, max_streams=3)
+    assert g.accept(10_000, 0)
+    for k in range(10):  # ten short-lived intruders, each numbered from 1 again
+        assert not g.accept(1, (k + 1) * MS)
+    assert len(g.streams) == 3 and g.adopted in g.streams
+    assert g.accept(10_001, 20 * MS)
+
+
+@given(
+    lead=st.integers(min_value=1, max_value=10_000),
+    gaps=st.lists(st.integers(min_value=1, max_value=5), min_size=1, max_size=60),
+    intruder=st.integers(min_value=1, max_value=60),
+    order=st.randoms(use_true_random=False),
+)
+def test_sequence_guard_sorts_any_interleaving_of_two_publishers(
+    lead: int, gaps: list[int], intruder: int, order: object
+) -> None:
+    """The expected publisher is heard first and has sent more messages than the intruder
+    by the time the intruder is heard (its numbers stay above the intruder's); whatever
+    the interleaving and the losses (gaps), each message is put with its sender."""
+    expected = [lead]
+    for gap in gaps:
+        expected.append(expected[-1] + gap)
+    rogue = list(range(1, min(intruder, lead) + 1))
+    # Merge keeping each stream's own order (DDS delivers each writer's messages in order).
+    arrivals: list[tuple[str, int]] = [("expected", expected[0])]
+    a, b = expected[1:], list(rogue)
+    while a or b:
+        pick_a = bool(a) and (not b or order.random() < 0.5)  # type: ignore[attr-defined]
+        arrivals.append(("expected", a.pop(0)) if pick_a else ("rogue", b.pop(0)))
+    g = SequenceGuard("/t", adopt_after_ns=10**12, clear_after_ns=10**12)
+    for k, (who, seq) in enumerate(arrivals):
+        assert g.accept(seq, k) == (who == "expected"), (who, seq, arrivals)
+    assert g.foreign == len(rogue)
