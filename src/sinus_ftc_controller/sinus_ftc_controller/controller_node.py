@@ -294,23 +294,7 @@ class ControllerNode(GraphNode):
             low=0.01,
             high=60.0,
         )
-        adopt_after_s = self.declare(
-            "intruder_adopt_after_s",
-            0.25,
-            "A new publisher of setpoints is taken for the restarted expected one when it "
-            "starts this long after the last message of the one before [s of wall time]; "
-            "any other second publisher is an intruder.",
-            low=0.001,
-            high=60.0,
-        )
-        clear_after_s = self.declare(
-            "intruder_clear_after_s",
-            0.5,
-            "An intruder known from its messages is gone this long after its last one [s "
-            "of wall time].",
-            low=0.001,
-            high=60.0,
-        )
+        adopt_after_ns, clear_after_ns = self.declare_sender_timing("the setpoint streams")
         self.lockstep_setpoint_wait_s = self.declare(
             "lockstep_setpoint_wait_s",
             1.0,
@@ -407,8 +391,8 @@ class ControllerNode(GraphNode):
                 topic: graph.EXPECTED_PUBLISHERS[topic]
                 for topic in (graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
             },
-            adopt_after_ns=round(float(adopt_after_s) * 1e9),
-            clear_after_ns=round(float(clear_after_s) * 1e9),
+            adopt_after_ns=adopt_after_ns,
+            clear_after_ns=clear_after_ns,
             epoch=lambda: self.wall_time(),
         )
         physical = input_range(nominal)

@@ -189,15 +189,8 @@ class BridgeNode(GraphNode):
             low=0.0001,
             high=0.1,
         )
-        adopt_after_s = self.declare(
-            "intruder_adopt_after_s",
-            0.25,
-            "On /slave/servo_jf and /master/setpoint_js, a new publisher is taken for the "
-            "restarted expected one when it starts this long after the last message of "
-            "the one before [s of wall time]; any other second publisher's messages are "
-            "not relayed.",
-            low=0.001,
-            high=60.0,
+        adopt_after_ns, clear_after_ns = self.declare_sender_timing(
+            "/slave/servo_jf and /master/setpoint_js (an intruder's messages are not relayed)"
         )
         faults: tuple[FaultSpec, ...] = ()
         link_faults: tuple[LinkFault, ...] = ()
@@ -226,7 +219,7 @@ class BridgeNode(GraphNode):
         # publication sequence numbers) never reach the plant or the controller.
         self.publisher_query = publisher_names(self)
         self.sender_guards = {
-            topic: SequenceGuard(topic, round(float(adopt_after_s) * NS_PER_S), NS_PER_S)
+            topic: SequenceGuard(topic, adopt_after_ns, clear_after_ns)
             for topic in (graph.SERVO_JF.name, graph.MASTER_SETPOINT_JS.name)
         }
         self.injector = FaultInjector(faults, int(seed))

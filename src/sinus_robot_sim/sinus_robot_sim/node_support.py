@@ -88,6 +88,29 @@ class GraphNode(Node):
                 f"({_reason(exc, default, low, high)})"
             ) from exc
 
+    def declare_sender_timing(self, streams: str) -> tuple[int, int]:
+        """The two wall-time parameters of a node's sequence-number guards on `streams`
+        (safety.SequenceGuard), declared; returns (adopt_after_ns, clear_after_ns)."""
+        adopt_after_s = self.declare(
+            "intruder_adopt_after_s",
+            0.25,
+            f"A new publisher on {streams} is taken for the restarted expected one when it "
+            "starts this long after the last message of the one before and the graph names "
+            "it as the expected node [s of wall time]; any other second publisher is an "
+            "intruder.",
+            low=0.001,
+            high=60.0,
+        )
+        clear_after_s = self.declare(
+            "intruder_clear_after_s",
+            0.5,
+            "An intruder known from its messages is gone this long after its last one [s "
+            "of wall time].",
+            low=0.001,
+            high=60.0,
+        )
+        return round(float(adopt_after_s) * 1e9), round(float(clear_after_s) * 1e9)
+
     def _given_value(self, name: str) -> Any:
         override = getattr(self, "_parameter_overrides", {}).get(name)
         return None if override is None else override.value

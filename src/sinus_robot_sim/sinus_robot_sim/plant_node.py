@@ -186,23 +186,7 @@ class PlantNode(GraphNode):
             low=0.01,
             high=60.0,
         )
-        adopt_after_s = self.declare(
-            "intruder_adopt_after_s",
-            0.25,
-            "A new publisher on a command stream is taken for the restarted expected one "
-            "when it starts this long after the last message of the one before [s of wall "
-            "time]; any other second publisher is an intruder.",
-            low=0.001,
-            high=60.0,
-        )
-        clear_after_s = self.declare(
-            "intruder_clear_after_s",
-            0.5,
-            "An intruder known from its messages is gone this long after its last one [s "
-            "of wall time].",
-            low=0.001,
-            high=60.0,
-        )
+        adopt_after_ns, clear_after_ns = self.declare_sender_timing("the command streams")
         self.diagnostics_period_s = self.declare(
             "diagnostics_period_s",
             1.0,
@@ -261,8 +245,8 @@ class PlantNode(GraphNode):
         self.watchdog = safety.Watchdog("commands", round(timeout_s * 1e9))
         self.intruders = safety.IntruderMonitor(
             {topic: graph.EXPECTED_PUBLISHERS[topic] for topic in WATCHED_TOPICS},
-            adopt_after_ns=round(float(adopt_after_s) * 1e9),
-            clear_after_ns=round(float(clear_after_s) * 1e9),
+            adopt_after_ns=adopt_after_ns,
+            clear_after_ns=clear_after_ns,
             epoch=lambda: self.intruder_clock(),
         )
         self.pacing = False  # lock-step: braking one step per lockstep_brake_period_s
