@@ -36,6 +36,7 @@ changes, and every `truth_period_s` of message time.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -218,6 +219,8 @@ class BridgeNode(GraphNode):
         # Relay only the expected publisher's messages: an intruder's (told apart by their
         # publication sequence numbers) never reach the plant or the controller.
         self.publisher_query = publisher_names(self)
+        self.steady_ns: Callable[[], int] = time.monotonic_ns  # replaceable in tests
+        self.withheld: dict[str, int] = {graph.SERVO_JF.name: 0, graph.MASTER_SETPOINT_JS.name: 0}
         self.sender_guards = {
             topic: SequenceGuard(topic, adopt_after_ns, clear_after_ns)
             for topic in (graph.SERVO_JF.name, graph.MASTER_SETPOINT_JS.name)
@@ -365,26 +368,28 @@ class BridgeNode(GraphNode):
     # --- shared -----------------------------------------------------------------------------
 
     def expected_sender(self, topic: str, seq: int | None) -> bool:
-        """False for a message of a second publisher on `topic`: not relayed (the plant and
-        the controller, watching the same stream, hold and report it)."""
+        """False for a message not to relay: a second publisher's on `topic`, a new
+        publisher's the graph has not named yet, and, while a second publisher is on the
+        stream, the expected one's too (the plant and the controller, watching the same
+        stream, brake and hold meanwhile). Under load a rogue publishing on the wall clock
+        can count as many messages as a lock-step publisher, and where the two numberings
+        meet no message can be told apart by its number."""
         guard = self.sender_guards[topic]
         expected = graph.EXPECTED_PUBLISHERS[topic]
-        if guard.accept(
-            seq,
-            time.monotonic_ns(),
-            lambda: only_expected(self.publisher_query, topic, expected),
-        ):
-            return True
-        if not guard.suspicious(time.monotonic_ns()):
-            # a new publisher after a silence, not relayed until the graph names it
-            self.get_logger().info(
-                f"new publisher on {topic}: waiting for the graph to name it",
-                throttle_duration_sec=1.0,
-            )
-            return False
-        self.get_logger().error(
-            f"{guard.message(time.monotonic_ns())}: not relayed", throttle_duration_sec=1.0
+        now = self.steady_ns()
+        accepted = guard.accept(
+            seq, now, lambda: only_expected(self.publisher_query, topic, expected)
         )
+        if accepted and not guard.suspicious(now):
+            return True
+        if accepted:
+            self.withheld[topic] += 1
+            reason = f"{guard.message(now)}: not relayed, nor the expected one's meanwhile"
+        elif guard.suspicious(now):
+            reason = f"{guard.message(now)}: not relayed"
+        else:
+            reason = f"new publisher on {topic}: not relayed until the graph names it"
+        self.get_logger().error(reason, throttle_duration_sec=1.0)
         return False
 
     def accept(self, topic: str, msg: JointState) -> tuple[int, dict[str, FloatArray]] | None:

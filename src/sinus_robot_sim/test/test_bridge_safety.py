@@ -253,8 +253,12 @@ def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(context:
 
 def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any) -> None:
     """Told apart by publication sequence numbers: a second controller's or master's
-    messages never reach the plant or the controller; they are not bad input either."""
+    messages never reach the plant or the controller, and while one publishes the
+    expected node's are held back too; they are not bad input either."""
     bridge = Captured(context)
+    wall = [10**12]
+    bridge.node.steady_ns = lambda: wall[0]
+    bridge.node.publisher_query = lambda topic: []
     bridge.node.on_measured(joint_state(0, Q, V, TAU))
     bridge.node.on_setpoint(bridge.setpoint(0), 7000)
     bridge.node.on_command(joint_state(0, effort=U), 6000)
@@ -263,8 +267,13 @@ def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any
     assert len(bridge.setpoints) == 1 and len(bridge.commands) == 1
     assert not any(bridge.node.dropped.values())
     bridge.node.on_measured(joint_state(DT, Q, V, TAU))
-    bridge.node.on_setpoint(bridge.setpoint(DT), 7001)
+    bridge.node.on_setpoint(bridge.setpoint(DT), 7001)  # held back: an intruder is on
     bridge.node.on_command(joint_state(DT, effort=U), 6001)
+    assert len(bridge.setpoints) == 1 and len(bridge.commands) == 1
+    assert bridge.node.withheld == {graph.SERVO_JF.name: 1, graph.MASTER_SETPOINT_JS.name: 1}
+    wall[0] += 600_000_000  # the intruders fell silent 0.6 s ago
+    bridge.node.on_setpoint(bridge.setpoint(2 * DT), 7002)
+    bridge.node.on_command(joint_state(2 * DT, effort=U), 6002)
     assert len(bridge.setpoints) == 2 and len(bridge.commands) == 2
     assert_array_equal(bridge.commands[-1].effort, U)
     bridge.node.destroy_node()
