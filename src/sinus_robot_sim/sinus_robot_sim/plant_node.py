@@ -27,12 +27,14 @@ Fail safe (the slave holds still when in doubt, and says why on /diagnostics):
 - Intruders: another node than the bridge publishing on /slave/plant/servo_jf, or than
   the controller on /slave/servo_jf. Seen two ways (safety.IntruderMonitor): by each
   message's publication sequence number, from the intruder's first delivered message on
-  (the plant also listens to /slave/servo_jf, raw, for that alone; the bridge refuses the
-  intruder's messages there), and by the ROS graph, polled every `intruder_poll_s` of
-  wall time, which names the node. A message of the intruder's on /slave/plant/servo_jf
-  is refused, never applied. While an intruder publishes (and `intruder_clear_after_s`
-  after its last message) every command is ignored and the plant brakes (lock-step: each
-  awaited step is braked when its command arrives, so the pace stays); `plant: commands`
+  (the plant also listens to /slave/servo_jf, raw, for that alone; the bridge relays
+  nothing from there while a second publisher is on it), and by the ROS graph, polled
+  every `intruder_poll_s` of wall time, which names the node. A message of the
+  intruder's on /slave/plant/servo_jf is refused, never applied. While an intruder
+  publishes (and `intruder_clear_after_s` after its last message) every command is
+  ignored and the plant brakes (lock-step: each awaited step is braked when its command
+  arrives, so the pace stays; when the bridge holds the commands back, the command
+  watchdog brakes as for a silent controller); `plant: commands`
   is ERROR naming the node (or saying discovery has not named it yet), with
   `detected_wall_time` and `named_wall_time` (time.time()).
 
