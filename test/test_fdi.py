@@ -8,14 +8,15 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import SEED, finished_run, run_scenario
+
 from sinus_bringup.bag_io import read_messages
 from sinus_bringup.fdi_score import events_from_steps, load_recording
+from sinus_common.joints import JOINT_NAMES
 from sinus_fdi_observer.model import default_model_path, load_model
 from sinus_fdi_observer.pipeline import build_core, replay
 from sinus_fdi_observer.settings import default_settings_path
 from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.joints import JOINT_NAMES
-from sinus_robot_sim.plant_node import default_plant_file
+from sinus_robot_sim.slave import default_plant_file
 
 OBSERVER = "ts_rflo"
 

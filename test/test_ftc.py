@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import SEED, finished_run, run_scenario
+
 from sinus_bringup.bag_io import read_messages
 from sinus_bringup.summary import paired
-
-from sinus_robot_sim import graph
+from sinus_common import contract
 
 KILL_S = 1.5
 RESTART_AFTER_S = 0.5
@@ -45,21 +45,21 @@ def recording(killed_observer_run: tuple[Path, dict[str, Any]]) -> dict[str, Any
     tip: dict[int, np.ndarray] = {}
     tip_set: dict[int, np.ndarray] = {}
     topics = [
-        graph.DIAGNOSTICS.name,
-        graph.FTC_GAINS.name,
-        graph.PLANT_MEASURED_CP.name,
-        graph.MASTER_SETPOINT_CP.name,
+        contract.DIAGNOSTICS.name,
+        contract.FTC_GAINS.name,
+        contract.PLANT_MEASURED_CP.name,
+        contract.MASTER_SETPOINT_CP.name,
     ]
     for topic, _t, msg in read_messages(bag, topics=topics):
-        if topic == graph.DIAGNOSTICS.name:
+        if topic == contract.DIAGNOSTICS.name:
             for status in msg.status:
                 if status.name == "controller: estimates":
                     levels.append((stamp(msg), int(status.level), status.message))
-        elif topic == graph.FTC_GAINS.name:
+        elif topic == contract.FTC_GAINS.name:
             gains[stamp(msg)] = np.asarray(msg.position)
         else:
             p = msg.pose.position
-            target = tip if topic == graph.PLANT_MEASURED_CP.name else tip_set
+            target = tip if topic == contract.PLANT_MEASURED_CP.name else tip_set
             target[stamp(msg)] = np.array([p.x, p.y, p.z])
     actual, wanted = paired(tip, tip_set)
     times = np.array(sorted(tip)) * 1e-9

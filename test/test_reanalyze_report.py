@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import SEED, finished_run
-from sinus_bringup.bag_io import BagWriter, read_messages, read_raw_messages
 
-from sinus_robot_sim import graph
+from sinus_bringup.bag_io import BagWriter, read_messages, read_raw_messages
+from sinus_common import contract
 
 OBSERVER = "ts_rflo"
 OTHER_OBSERVER = "gmo"
@@ -225,7 +225,7 @@ def test_a_truncated_bag_is_analysed_on_what_it_holds(
 
 
 def copy_topics(run: Path, out: Path, topics: list[Any]) -> Path:
-    """A bag of `run`'s messages on `topics` only (graph.Topic entries)."""
+    """A bag of `run`'s messages on `topics` only (contract.Topic entries)."""
     with BagWriter(out / "bag") as writer:
         for topic in topics:
             writer.add_topic(topic.name, topic.msgtype, [topic.qos])
@@ -245,7 +245,9 @@ def test_bad_input_is_one_line_and_exit_status_2(
         assert_one_line_error(
             command(module, not_a_bag, "--out", tmp_path / "o"), str(not_a_bag), "not a bag"
         )
-    inputs_only = copy_topics(run, tmp_path / "inputs_only", [graph.MEASURED_JS, graph.SERVO_JF])
+    inputs_only = copy_topics(
+        run, tmp_path / "inputs_only", [contract.MEASURED_JS, contract.SERVO_JF]
+    )
     assert_one_line_error(
         command("reanalyze", inputs_only, "--out", tmp_path / "o"),
         "lacks topics /slave/plant/measured_js, /fault/truth",
@@ -255,7 +257,7 @@ def test_bad_input_is_one_line_and_exit_status_2(
     assert "skipped residuals (the bag has no /fdi/residuals, /fdi/thresholds)" in result.stdout
     assert "skipped tip_error_bars" in result.stdout
     assert {p.name for p in (tmp_path / "partial").rglob("*.png")} == {"model_fit.png"}
-    clock_only = copy_topics(run, tmp_path / "clock_only", [graph.CLOCK])
+    clock_only = copy_topics(run, tmp_path / "clock_only", [contract.CLOCK])
     assert_one_line_error(
         command("report", clock_only, "--out", tmp_path / "o"), "none of the figures"
     )

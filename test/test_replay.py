@@ -24,13 +24,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+
 from sinus_bringup.bag_io import inspect_bag, read_messages, read_raw_messages
 from sinus_bringup.fdi_score import JointEvents, events_from_diagnostics
 from sinus_bringup.processes import NodeProcess, executable, isolated_domain, ros_environment
+from sinus_common import contract
 
-from sinus_robot_sim import graph
-
-INPUTS = [graph.MEASURED_JS.name, graph.SERVO_JF.name]
+INPUTS = [contract.MEASURED_JS.name, contract.SERVO_JF.name]
 LISTEN_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=5000,
@@ -60,11 +60,11 @@ class Listener:
         self.diagnostics: list[DiagnosticArray] = []
         self.estimates: list[bytes] = []
         self.node.create_subscription(
-            DiagnosticArray, graph.DIAGNOSTICS.name, self.diagnostics.append, LISTEN_QOS
+            DiagnosticArray, contract.DIAGNOSTICS.name, self.diagnostics.append, LISTEN_QOS
         )
         self.node.create_subscription(
             JointState,
-            graph.FDI_STATE_ESTIMATE.name,
+            contract.FDI_STATE_ESTIMATE.name,
             lambda cdr: self.estimates.append(bytes(cdr)),
             LISTEN_QOS,
             raw=True,
@@ -73,7 +73,7 @@ class Listener:
     def hears_the_node(self) -> bool:
         return all(
             self.node.count_publishers(t) > 0
-            for t in (graph.DIAGNOSTICS.name, graph.FDI_STATE_ESTIMATE.name)
+            for t in (contract.DIAGNOSTICS.name, contract.FDI_STATE_ESTIMATE.name)
         )
 
     def spin_until(self, condition: Callable[[], bool], deadline_s: float) -> bool:
@@ -107,7 +107,7 @@ def listener(domain: int) -> Iterator[Listener]:
 
 
 def recorded_events(run: Path) -> list[JointEvents]:
-    diagnostics = read_messages(run / "bag", [graph.DIAGNOSTICS.name])
+    diagnostics = read_messages(run / "bag", [contract.DIAGNOSTICS.name])
     return events_from_diagnostics(msg for _topic, _t, msg in diagnostics)
 
 
@@ -120,7 +120,7 @@ def test_diagnosis_node_alone_reaches_the_recorded_verdicts_from_the_bag(
     recorded_run: Path, rate: float, domain: int, listener: Listener, tmp_path: Path
 ) -> None:
     bag = recorded_run / "bag"
-    steps = inspect_bag(bag).counts[graph.MEASURED_JS.name]
+    steps = inspect_bag(bag).counts[contract.MEASURED_JS.name]
     env = ros_environment(domain)
     node = NodeProcess(
         "diagnosis",
@@ -166,5 +166,7 @@ def test_diagnosis_node_alone_reaches_the_recorded_verdicts_from_the_bag(
     )
     deflection = events_from_diagnostics(listener.diagnostics)[2]
     assert deflection.identified_as == "actuator_sensor" and deflection.detections
-    recorded_estimates = [m.data for m in read_raw_messages(bag, [graph.FDI_STATE_ESTIMATE.name])]
+    recorded_estimates = [
+        m.data for m in read_raw_messages(bag, [contract.FDI_STATE_ESTIMATE.name])
+    ]
     assert listener.estimates == recorded_estimates  # step for step, bit for bit

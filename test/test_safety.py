@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import SEED, finished_run
+
 from sinus_bringup.injector import BAD_VARIANTS
 from sinus_bringup.reliability import (
     ERROR,
@@ -31,8 +32,7 @@ from sinus_bringup.reliability import (
     rogue_values,
     tip_error_mm,
 )
-
-from sinus_robot_sim import graph
+from sinus_common import contract
 
 NORMAL = ("--scenario", "normal", "--controller", "flc", "--seed", str(SEED))
 
@@ -81,7 +81,7 @@ def test_each_subscriber_dropped_and_counted_every_bad_message(
     run = bad_input_run[0]
     sent = sum(_stats(run, "fuzzer")["sent"].values())
     for node in ("controller", "diagnosis"):
-        dropped = _stats(run, node)["dropped"].get(graph.MEASURED_JS.name, 0)
+        dropped = _stats(run, node)["dropped"].get(contract.MEASURED_JS.name, 0)
         assert dropped == sent, f"{node} dropped {dropped} of {sent} bad messages"
 
 
@@ -168,23 +168,25 @@ def test_a_second_master_is_named_ignored_and_the_slave_holds(
 ) -> None:
     rec = read_run(intruder_run[0] / "bag")
     err, back, _ = _intrusion(
-        rec, intruder_run[1], "controller: intruders", graph.MASTER_SETPOINT_JS.name
+        rec, intruder_run[1], "controller: intruders", contract.MASTER_SETPOINT_JS.name
     )
     # The rogue asks for +0.6 rad of deflection; the slave stays where it was, and the
     # bridge never relayed one of its setpoints to the controller.
     assert displacement_mm(rec, err, back) < 0.5
-    _relayed(intruder_run[0] / "bag", graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
+    _relayed(
+        intruder_run[0] / "bag", contract.MASTER_SETPOINT_JS.name, contract.SLAVE_SETPOINT_JS.name
+    )
 
 
 def test_a_second_controller_is_named_ignored_and_the_plant_brakes(
     intruder_run: tuple[Path, dict[str, Any]],
 ) -> None:
     rec = read_run(intruder_run[0] / "bag")
-    err, back, _ = _intrusion(rec, intruder_run[1], "plant: commands", graph.SERVO_JF.name)
+    err, back, _ = _intrusion(rec, intruder_run[1], "plant: commands", contract.SERVO_JF.name)
     # The rogue commands 40 % of the torque limit on every joint: none of its commands
     # reached the plant, and from the ERROR on, braked, the slave holds still.
     assert displacement_mm(rec, err, back) < 0.5
-    _relayed(intruder_run[0] / "bag", graph.SERVO_JF.name, graph.PLANT_SERVO_JF.name)
+    _relayed(intruder_run[0] / "bag", contract.SERVO_JF.name, contract.PLANT_SERVO_JF.name)
 
 
 def test_after_the_intruders_left_the_slave_follows_again(
@@ -196,8 +198,8 @@ def test_after_the_intruders_left_the_slave_follows_again(
     ends = [
         _intrusion(rec, intruder_run[1], status, topic)[1]
         for status, topic in (
-            ("controller: intruders", graph.MASTER_SETPOINT_JS.name),
-            ("plant: commands", graph.SERVO_JF.name),
+            ("controller: intruders", contract.MASTER_SETPOINT_JS.name),
+            ("plant: commands", contract.SERVO_JF.name),
         )
     ]
     late = tip_error_mm(rec, start_ns=max(ends) + 1_000_000_000)

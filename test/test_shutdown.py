@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from sinus_bringup.bag_io import read_messages
 from sinus_bringup.processes import (
     NodeProcess,
@@ -24,7 +25,7 @@ from sinus_bringup.processes import (
     ros_environment,
     wait_until,
 )
-from sinus_robot_sim.node_support import UP_MESSAGE
+from sinus_common.node import UP_MESSAGE
 
 NODES = (
     ("plant", "sinus_robot_sim", "plant_node"),

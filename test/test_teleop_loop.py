@@ -9,47 +9,47 @@ from typing import Any
 import numpy as np
 from conftest import LOCKSTEP_SECONDS, finished_run, run_scenario
 from mcap_ros2.reader import read_ros2_messages
-from sinus_bringup.bag_io import read_messages, read_raw
 
-from sinus_robot_sim import graph
+from sinus_bringup.bag_io import read_messages, read_raw
+from sinus_common import contract
 
 RATE_HZ = 500.0
 STEPS = round(LOCKSTEP_SECONDS * RATE_HZ)
 
 # One message per step, t = 0 .. duration inclusive.
 PER_STEP = (
-    graph.CLOCK.name,
-    graph.PLANT_MEASURED_JS.name,
-    graph.MEASURED_JS.name,
-    graph.MASTER_SETPOINT_JS.name,
-    graph.MASTER_SETPOINT_CP.name,
-    graph.SERVO_JF.name,
-    graph.PLANT_SERVO_JF.name,
-    graph.PLANT_MEASURED_CP.name,
+    contract.CLOCK.name,
+    contract.PLANT_MEASURED_JS.name,
+    contract.MEASURED_JS.name,
+    contract.MASTER_SETPOINT_JS.name,
+    contract.MASTER_SETPOINT_CP.name,
+    contract.SERVO_JF.name,
+    contract.PLANT_SERVO_JF.name,
+    contract.PLANT_MEASURED_CP.name,
 )
 
 
 def test_every_topic_is_recorded_at_its_expected_count(lockstep_run: dict[str, Any]) -> None:
     messages = lockstep_run["messages"]
-    assert set(messages) == {t.name for t in graph.ALL_TOPICS}
+    assert set(messages) == {t.name for t in contract.ALL_TOPICS}
     for topic in PER_STEP:
         assert messages[topic] == STEPS + 1, topic
-    assert messages[graph.PLANT_BACKBONE.name] == STEPS // 10 + 1  # every 10th step
+    assert messages[contract.PLANT_BACKBONE.name] == STEPS // 10 + 1  # every 10th step
     # master and controller: once at the start, then every 500 commands or on a change
-    assert messages[graph.DIAGNOSTICS.name] >= 2 * (STEPS // 500)
+    assert messages[contract.DIAGNOSTICS.name] >= 2 * (STEPS // 500)
 
 
 def test_nothing_is_lost(lockstep_run: dict[str, Any]) -> None:
     assert lockstep_run["lost"] == 0
-    assert lockstep_run["published"][graph.SERVO_JF.name] == STEPS + 1
+    assert lockstep_run["published"][contract.SERVO_JF.name] == STEPS + 1
 
 
 def test_stamps_are_monotonic_on_every_topic(lockstep_run: dict[str, Any]) -> None:
     stamps: dict[str, list[int]] = {}
     for topic, _t, msg in read_messages(Path(lockstep_run["bag"])):
-        if topic == graph.CLOCK.name:
+        if topic == contract.CLOCK.name:
             stamp = msg.clock
-        elif topic == graph.PLANT_BACKBONE.name:
+        elif topic == contract.PLANT_BACKBONE.name:
             stamp = msg.markers[0].header.stamp
         else:
             stamp = msg.header.stamp
@@ -60,7 +60,7 @@ def test_stamps_are_monotonic_on_every_topic(lockstep_run: dict[str, Any]) -> No
             assert np.all(steps == 2_000_000), topic  # exactly one 2 ms period apart
         else:
             assert np.all(steps >= 0), topic
-    assert stamps[graph.CLOCK.name][-1] == STEPS * 2_000_000
+    assert stamps[contract.CLOCK.name][-1] == STEPS * 2_000_000
 
 
 def test_tip_tracks_the_setpoint(lockstep_run: dict[str, Any]) -> None:
@@ -80,7 +80,7 @@ def test_same_seed_gives_byte_identical_payloads(
     second = read_raw(Path(lockstep_rerun["bag"]))
     assert first.keys() == second.keys()
     for topic in first:
-        if topic == graph.DIAGNOSTICS.name:
+        if topic == contract.DIAGNOSTICS.name:
             # two publishers (master, controller): each one's messages are identical, but
             # how the two streams interleave on arrival is not a property of the run
             assert sorted(first[topic]) == sorted(second[topic]), topic
@@ -91,7 +91,7 @@ def test_same_seed_gives_byte_identical_payloads(
 def test_bag_opens_with_mcap_ros2_support(lockstep_run: dict[str, Any]) -> None:
     mcap_file = next(Path(lockstep_run["bag"]).glob("*.mcap"))
     topics = {m.channel.topic for m in read_ros2_messages(str(mcap_file))}
-    assert topics == {t.name for t in graph.ALL_TOPICS}
+    assert topics == {t.name for t in contract.ALL_TOPICS}
 
 
 def test_summary_holds_the_fields_a_researcher_needs(lockstep_run: dict[str, Any]) -> None:
@@ -137,14 +137,14 @@ def test_realtime_mode_runs_the_loop(tmp_path: Path) -> None:
     )
     messages = summary["messages"]
     assert summary["mode"] == "realtime"
-    assert graph.CLOCK.name not in messages  # real time runs on the system clock
+    assert contract.CLOCK.name not in messages  # real time runs on the system clock
     # Real time on two shared cores does not hold 500 Hz with the diagnosis node in the
     # graph (the speed issue measures and fixes it): the recorder can fall a little
     # behind at the stop, and a part of the states get no command. What must hold is
     # that the loop closes and the plant never runs away (braking covers the periods
     # without a command), and that the recording is all but complete.
     assert summary["lost"] <= 0.01 * sum(messages.values())
-    assert messages[graph.SERVO_JF.name] >= 0.25 * messages[graph.MEASURED_JS.name]
+    assert messages[contract.SERVO_JF.name] >= 0.25 * messages[contract.MEASURED_JS.name]
     assert summary["tip_error_mm"]["max"] < 50.0
 
 

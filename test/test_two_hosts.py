@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from sinus_bringup.processes import two_hosts, two_hosts_unavailable
 
 REASON = two_hosts_unavailable()

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@sinus-teleop.org">Sinus teleoperation maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>sinus_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

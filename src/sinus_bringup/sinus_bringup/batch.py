@@ -50,6 +50,19 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from sinus_bringup import scenario_files
+from sinus_bringup.fdi_score import (
+    JointEvents,
+    Recording,
+    TruthFault,
+    events_from_steps,
+    fault_lines,
+    load_recording,
+    score,
+)
+from sinus_bringup.summary import error_stats_mm, paired, tip_errors
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
 from sinus_fdi_observer.model import IdentifiedModel, default_model_path, load_model
 from sinus_fdi_observer.observers import OBSERVERS
@@ -70,7 +83,6 @@ from sinus_master_input.console import (
 )
 from sinus_robot_sim.dynamics import PlantParams, load_plant_params
 from sinus_robot_sim.faults import NS_PER_S, FaultInjector
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 from sinus_robot_sim.kinematics import tip_poses
 from sinus_robot_sim.slave import (
     DEFAULT_ENCODER_NOISE_STD,
@@ -82,18 +94,6 @@ from sinus_robot_sim.slave import (
     seeded_slave,
     step_period_ns,
 )
-
-from sinus_bringup import scenario_files
-from sinus_bringup.fdi_score import (
-    JointEvents,
-    Recording,
-    TruthFault,
-    events_from_steps,
-    fault_lines,
-    load_recording,
-    score,
-)
-from sinus_bringup.summary import error_stats_mm, paired, tip_errors
 
 FloatArray = npt.NDArray[np.float64]
 

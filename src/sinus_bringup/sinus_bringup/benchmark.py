@@ -33,13 +33,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from sinus_fdi_observer.model import load_model
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_fdi_observer.pipeline import build_core, replay
-from sinus_fdi_observer.settings import default_settings_path
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.plant_node import default_plant_file
-
 from sinus_bringup import batch, perf, reliability, scenario_files
 from sinus_bringup.fdi_score import (
     Recording,
@@ -49,6 +42,12 @@ from sinus_bringup.fdi_score import (
     score,
 )
 from sinus_bringup.summary import tip_errors_of_bag
+from sinus_fdi_observer.model import load_model
+from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.pipeline import build_core, replay
+from sinus_fdi_observer.settings import default_settings_path
+from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.slave import default_plant_file
 
 NORMAL = "normal"
 #: fdi / ftc --engine: the lock-step graph (a subprocess per run, bags) or the batch

@@ -22,15 +22,15 @@ from typing import Any
 
 import numpy as np
 import yaml
+
+from sinus_bringup.benchmark import run_once
+from sinus_bringup.fdi_score import load_recording
 from sinus_fdi_observer.model import default_model_path, load_model
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_fdi_observer.pipeline import build_core, replay
 from sinus_fdi_observer.settings import default_settings_path, read_settings
 from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.plant_node import default_plant_file
-
-from sinus_bringup.benchmark import run_once
-from sinus_bringup.fdi_score import load_recording
+from sinus_robot_sim.slave import default_plant_file
 
 HUGE = 1e9
 CHANNELS = ("position_threshold", "sensor_threshold", "fault_threshold")

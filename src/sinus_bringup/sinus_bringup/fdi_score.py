@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.faults import FAULT_CLASS, NOISE_KINDS, SENSOR_CHANNEL
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
 from sinus_bringup.bag_io import read_messages
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
+from sinus_robot_sim.faults import FAULT_CLASS, NOISE_KINDS, SENSOR_CHANNEL
 
 FloatArray = npt.NDArray[np.float64]
 NS = 1_000_000_000
@@ -175,14 +175,14 @@ def _joints(values: Any) -> FloatArray | None:
 def load_recording(bag: Path) -> Recording:
     """Read what scoring and offline replay need from a run's bag."""
     topics = {
-        graph.MEASURED_JS.name,
-        graph.PLANT_MEASURED_JS.name,
-        graph.SERVO_JF.name,
-        graph.PLANT_SERVO_JF.name,
-        graph.FAULT_TRUTH.name,
-        graph.DIAGNOSTICS.name,
-        graph.FDI_STATE_ESTIMATE.name,
-        graph.FDI_SENSOR_FAULT_ESTIMATE.name,
+        contract.MEASURED_JS.name,
+        contract.PLANT_MEASURED_JS.name,
+        contract.SERVO_JF.name,
+        contract.PLANT_SERVO_JF.name,
+        contract.FAULT_TRUTH.name,
+        contract.DIAGNOSTICS.name,
+        contract.FDI_STATE_ESTIMATE.name,
+        contract.FDI_SENSOR_FAULT_ESTIMATE.name,
     }
     measured: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
     plant: dict[int, tuple[FloatArray, FloatArray]] = {}
@@ -193,27 +193,27 @@ def load_recording(bag: Path) -> Recording:
     est_act: dict[int, FloatArray] = {}
     est_sensor: dict[int, tuple[FloatArray, FloatArray]] = {}
     for topic, _t, msg in read_messages(bag, topics=sorted(topics)):
-        if topic in (graph.FAULT_TRUTH.name, graph.DIAGNOSTICS.name):
-            (truth_msgs if topic == graph.FAULT_TRUTH.name else diag_msgs).append(msg)
+        if topic in (contract.FAULT_TRUTH.name, contract.DIAGNOSTICS.name):
+            (truth_msgs if topic == contract.FAULT_TRUTH.name else diag_msgs).append(msg)
             continue
         # A malformed joint message (an injected bad input the nodes dropped) is skipped.
         pos, vel, eff = (_joints(msg.position), _joints(msg.velocity), _joints(msg.effort))
         t = _stamp(msg)
-        if topic == graph.MEASURED_JS.name:
+        if topic == contract.MEASURED_JS.name:
             if pos is not None and vel is not None and eff is not None:
                 measured[t] = (pos, vel, eff)
-        elif topic == graph.PLANT_MEASURED_JS.name:
+        elif topic == contract.PLANT_MEASURED_JS.name:
             if pos is not None and eff is not None:
                 plant[t] = (pos, eff)
         elif eff is None:
             continue
-        elif topic == graph.SERVO_JF.name:
+        elif topic == contract.SERVO_JF.name:
             commands[t] = eff
-        elif topic == graph.PLANT_SERVO_JF.name:
+        elif topic == contract.PLANT_SERVO_JF.name:
             plant_commands[t] = eff
-        elif topic == graph.FDI_STATE_ESTIMATE.name:
+        elif topic == contract.FDI_STATE_ESTIMATE.name:
             est_act[t] = eff
-        elif topic == graph.FDI_SENSOR_FAULT_ESTIMATE.name and pos is not None:
+        elif topic == contract.FDI_SENSOR_FAULT_ESTIMATE.name and pos is not None:
             est_sensor[t] = (pos, eff)
     stamps = np.array(sorted(t for t in measured if t in plant), dtype=np.int64)
     zeros = np.zeros(N_JOINTS)

@@ -32,12 +32,12 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.conversions import time_msg
-from sinus_robot_sim.joints import JOINT_NAMES
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.slave import DEFAULT_INITIAL_POSITION
 
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.conversions import time_msg
+from sinus_common.joints import JOINT_NAMES
+from sinus_common.node import GraphNode, StartupError, run
+from sinus_robot_sim.slave import DEFAULT_INITIAL_POSITION
 
 KINDS = ("rogue", "bad")
 #: Logged at the first message (the orchestration times an injection's duration from it).
@@ -55,16 +55,16 @@ BAD_VARIANTS: dict[str, str] = {
 }
 # Which arrays a topic's receivers read: setpoints (position, velocity), commands (effort),
 # states (all three).
-SETPOINT_TOPICS = (graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
-COMMAND_TOPICS = (graph.SERVO_JF.name, graph.PLANT_SERVO_JF.name)
+SETPOINT_TOPICS = (contract.MASTER_SETPOINT_JS.name, contract.SLAVE_SETPOINT_JS.name)
+COMMAND_TOPICS = (contract.SERVO_JF.name, contract.PLANT_SERVO_JF.name)
 ROGUE_SETPOINT = (0.0, 0.0, 0.6, 0.0)  # deflection to +0.6 rad
 ROGUE_TORQUE_FRACTION = 0.4
 
 
 # The channel of each estimate topic its reader (the controller) uses: the one to break.
 ESTIMATE_CHANNEL = {
-    graph.FDI_STATE_ESTIMATE.name: "effort",
-    graph.FDI_SENSOR_FAULT_ESTIMATE.name: "position",
+    contract.FDI_STATE_ESTIMATE.name: "effort",
+    contract.FDI_SENSOR_FAULT_ESTIMATE.name: "position",
 }
 
 
@@ -138,14 +138,16 @@ class InjectorNode(GraphNode):
         rate_hz = self.declare("rate_hz", 100.0, "Messages per second [Hz].", low=0.1, high=5000.0)
         self.kind = kind
         self.topic = topic
-        spec = next((t for t in graph.ALL_TOPICS if t.name == topic), None)
+        spec = next((t for t in contract.ALL_TOPICS if t.name == topic), None)
         if spec is None or spec.msgtype != "sensor_msgs/msg/JointState":
-            joints = [t.name for t in graph.ALL_TOPICS if t.msgtype == "sensor_msgs/msg/JointState"]
+            joints = [
+                t.name for t in contract.ALL_TOPICS if t.msgtype == "sensor_msgs/msg/JointState"
+            ]
             raise StartupError(
                 f"--topic {topic}: not a JointState topic of the graph ({', '.join(joints)})"
             )
         from sinus_robot_sim.dynamics import load_plant_params
-        from sinus_robot_sim.plant_node import default_plant_file
+        from sinus_robot_sim.slave import default_plant_file
 
         self.torque_limit = [float(t) for t in load_plant_params(default_plant_file()).max_torque]
         self.publish: Callable[[Any], None] = self.counted_publisher(spec, JointState)

@@ -45,7 +45,7 @@ Measures, in this order, and writes DIR/perf.json and DIR/perf.md:
 Timings depend on the machine and on what else runs on it: perf.json records the
 machine's load average before and after each measurement (the graph's own six processes
 raise it by 3-5 on two cores). The nodes spin the executor $SINUS_ROS_EXECUTOR names
-(`sinus_robot_sim.node_support.make_executor`; set it for the whole benchmark). The runs
+(`sinus_common.node.make_executor`; set it for the whole benchmark). The runs
 of 2 and 3 go to DIR/runs/ and are made afresh every time (a measurement is never
 reused).
 
@@ -236,7 +236,7 @@ def _load() -> float:
 
 def _executors() -> tuple[str, ...]:
     """The executors a node can spin, the one the graph's nodes spin here first."""
-    from sinus_robot_sim.node_support import EXECUTOR_ENV, EXECUTORS
+    from sinus_common.node import EXECUTOR_ENV, EXECUTORS
 
     nodes = os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
     return (nodes, *(k for k in EXECUTORS if k != nodes))
@@ -246,7 +246,7 @@ def _executors() -> tuple[str, ...]:
 
 
 def _ring_message() -> Any:
-    from sinus_robot_sim.conversions import joint_state
+    from sinus_common.conversions import joint_state
 
     return joint_state(
         0,
@@ -268,9 +268,9 @@ def ring_node(index: int, laps: int, warmup: int, result: Path | None, executor_
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
-    from sinus_robot_sim.node_support import make_executor
 
-    from sinus_robot_sim import graph
+    from sinus_common import contract
+    from sinus_common.node import make_executor
 
     stop = threading.Event()
 
@@ -281,7 +281,9 @@ def ring_node(index: int, laps: int, warmup: int, result: Path | None, executor_
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
     node = rclpy.create_node(f"ring_{index}")
-    publisher = node.create_publisher(JointState, RING_TOPIC.format(index=index), graph.STREAM_QOS)
+    publisher = node.create_publisher(
+        JointState, RING_TOPIC.format(index=index), contract.qos_profile(contract.STREAM)
+    )
     previous = RING_TOPIC.format(index=(index - 1) % RING_SIZE)
     lap_ns: list[int] = []
 
@@ -299,7 +301,9 @@ def ring_node(index: int, laps: int, warmup: int, result: Path | None, executor_
         def on_message(msg: JointState) -> None:
             publisher.publish(msg)
 
-    node.create_subscription(JointState, previous, on_message, graph.STREAM_QOS)
+    node.create_subscription(
+        JointState, previous, on_message, contract.qos_profile(contract.STREAM)
+    )
     executor = make_executor(executor_kind)
     executor.add_node(node)
     try:
@@ -398,7 +402,7 @@ def measure_ring(
         processes=RING_SIZE,
         executor=executor_kind,
         message="sensor_msgs/JointState, 4 joints, position/velocity/effort",
-        qos="sinus_robot_sim.graph.STREAM_QOS (reliable, transient-local, depth 1000)",
+        qos="sinus_common.contract.STREAM (reliable, transient-local, depth 1000)",
         ros_domain_id=domain,
         load_1min_before=load_before,
         load_1min_after=_load(),
@@ -415,7 +419,7 @@ def _measured_run_class() -> type:
     Built on first use so that `ring-node` processes need not import the orchestration.
     """
     from sinus_bringup.scenario import Run
-    from sinus_robot_sim import graph
+    from sinus_common import contract
 
     class MeasuredRun(Run):
         """A Run that also records (wall ns, /clock count) progress and CPU seconds."""
@@ -444,7 +448,7 @@ def _measured_run_class() -> type:
                 return {}
             counts = dict(data.get("published", {}))
             if self.stepping:
-                self.progress.append((mtime_ns, int(counts.get(graph.CLOCK.name, 0))))
+                self.progress.append((mtime_ns, int(counts.get(contract.CLOCK.name, 0))))
             return counts
 
         def timed(self, phase: Callable[[], None]) -> None:
@@ -561,7 +565,7 @@ def measure_realtime(
     out: Path, duration_s: float, rate_hz: float, *, controller: str, observer: str
 ) -> dict[str, Any]:
     """The whole graph in real time; on-time answers, latency, losses, CPU (see module)."""
-    from sinus_robot_sim import graph
+    from sinus_common import contract
 
     load_before = _load()
     run, summary = _graph_run(
@@ -574,13 +578,14 @@ def measure_realtime(
     )
     period_ns = round(1e9 / rate_hz)
     receipts = read_receipts(
-        out / "bag", (graph.MEASURED_JS.name, graph.SERVO_JF.name, graph.PLANT_MEASURED_JS.name)
+        out / "bag",
+        (contract.MEASURED_JS.name, contract.SERVO_JF.name, contract.PLANT_MEASURED_JS.name),
     )
-    states, commands = receipts[graph.MEASURED_JS.name], receipts[graph.SERVO_JF.name]
+    states, commands = receipts[contract.MEASURED_JS.name], receipts[contract.SERVO_JF.name]
     stats = answer_stats(states, commands, period_ns)
     # The same pairing from the plant's sample time (its stamp) instead of the receipt.
     sampled = answer_stats({s: s for s in states}, commands, period_ns)
-    plant_stamps = np.array(sorted(receipts[graph.PLANT_MEASURED_JS.name]), dtype=np.int64)
+    plant_stamps = np.array(sorted(receipts[contract.PLANT_MEASURED_JS.name]), dtype=np.int64)
     periods = np.diff(plant_stamps) * 1e-6
     span_s = (plant_stamps[-1] - plant_stamps[0]) * 1e-9 if len(plant_stamps) > 1 else 0.0
     return {
@@ -633,8 +638,8 @@ def measure_core(steps: int, *, seed: int = 0, rate_hz: float = 500.0) -> dict[s
     from sinus_ftc_controller.oflc import AdaptiveFuzzyOflc, default_flc_config
     from sinus_master_input.trajectories import make_trajectory
     from sinus_robot_sim.dynamics import SlavePlant, load_plant_params, perturbed
-    from sinus_robot_sim.plant_node import default_plant_file
     from sinus_robot_sim.plant_noise import SensorNoise
+    from sinus_robot_sim.slave import default_plant_file
 
     load_before = _load()
     nominal = load_plant_params(default_plant_file())
@@ -1067,7 +1072,7 @@ def benchmark_perf(args: argparse.Namespace) -> int:
             "platform": platform.platform(),
             "python": platform.python_version(),
             "numpy": np.__version__,
-            # what every node spins (sinus_robot_sim.node_support.make_executor)
+            # what every node spins (sinus_common.node.make_executor)
             "executor": _executors()[0],
         },
         "options": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},

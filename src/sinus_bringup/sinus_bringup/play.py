@@ -45,8 +45,6 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
-from sinus_robot_sim.conversions import time_msg
-from sinus_robot_sim.node_support import GraphNode
 
 from sinus_bringup.bag_io import (
     BagError,
@@ -57,7 +55,9 @@ from sinus_bringup.bag_io import (
     read_raw_messages,
     require_topics,
 )
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.conversions import time_msg
+from sinus_common.node import GraphNode
 
 NS = 1_000_000_000
 # DDS discovery does not carry history and depth, so what the recorder saw offered is
@@ -70,7 +70,7 @@ FLUSH_TIMEOUT_S = 5.0
 # subscribers' acknowledgements, so its history never drops one not yet acknowledged.
 ACK_FRACTION = 0.8
 ACK_WAIT_NS = 200_000_000  # the stop flag is looked at between waits of this length
-CLOCK_TOPIC = graph.CLOCK.name
+CLOCK_TOPIC = contract.CLOCK.name
 
 _RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
@@ -160,7 +160,7 @@ class PlayPlan:
     messages: list[RawMessage] = field(default_factory=list)
 
 
-_GRAPH_QOS = {t.name: t.qos for t in graph.ALL_TOPICS}
+_GRAPH_QOS = {t.name: t.qos for t in contract.ALL_TOPICS}
 
 
 def make_plan(args: argparse.Namespace) -> PlayPlan:
@@ -264,8 +264,10 @@ class Player(GraphNode):
         self.publish_on: dict[str, Callable[[Any], None]] = {}
         self.publishers_: dict[str, Any] = {}
         for t in plan.topics:
-            topic = graph.Topic(t.out, t.msgtype, t.qos)
-            self.publish_on[t.name] = self.counted_publisher(topic, message_class(t.msgtype))
+            topic = contract.Topic(t.out, t.msgtype, contract.STREAM)
+            self.publish_on[t.name] = self.counted_publisher(
+                topic, message_class(t.msgtype), qos=t.qos
+            )
             self.publishers_[t.name] = self._publishers_to_flush[-1]
         self.unacked = dict.fromkeys(self.publishers_, 0)
         self.ack_every = {
@@ -277,7 +279,7 @@ class Player(GraphNode):
         self.waited_for = [p for p in self.publishers_.values() if p.topic_name in plan.wait_for]
         self.publish_clock: Callable[[Any], None] | None = None
         if plan.clock:
-            self.publish_clock = self.counted_publisher(graph.CLOCK, Clock)
+            self.publish_clock = self.counted_publisher(contract.CLOCK, Clock)
         self.last_clock_ns: int | None = None
         self.pass_start = time.monotonic()
         self.next_tick = self.pass_start

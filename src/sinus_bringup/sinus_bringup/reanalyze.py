@@ -45,13 +45,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import yaml
-from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
-from sinus_fdi_observer.model import default_model_path, load_model
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_fdi_observer.pipeline import MODELS, build_core, replay
-from sinus_fdi_observer.settings import default_settings_path, diagnosis_config, read_settings
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.joints import N_JOINTS
 
 from sinus_bringup.bag_io import BagError, BagInfo, inspect_bag, read_messages, require_topics
 from sinus_bringup.fdi_score import (
@@ -63,32 +56,39 @@ from sinus_bringup.fdi_score import (
     score,
 )
 from sinus_bringup.summary import error_stats_mm, tip_errors_of_bag
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.joints import N_JOINTS
+from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
+from sinus_fdi_observer.model import default_model_path, load_model
+from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.pipeline import MODELS, build_core, replay
+from sinus_fdi_observer.settings import default_settings_path, diagnosis_config, read_settings
+from sinus_robot_sim.dynamics import load_plant_params
 
 FloatArray = npt.NDArray[np.float64]
 NS = 1_000_000_000
 #: What the replay needs: the diagnosis node's inputs and the truth it is scored against.
 REQUIRED_TOPICS = (
-    graph.MEASURED_JS.name,
-    graph.SERVO_JF.name,
-    graph.PLANT_MEASURED_JS.name,
-    graph.FAULT_TRUTH.name,
+    contract.MEASURED_JS.name,
+    contract.SERVO_JF.name,
+    contract.PLANT_MEASURED_JS.name,
+    contract.FAULT_TRUTH.name,
 )
 #: The diagnosis node's parameters that decide what its core computes.
 DIAGNOSIS_KEYS = ("observer", "model", "model_file", "settings_file", "params_file")
 #: The published per-step streams, as (topic, JointState channel, DiagnosisStep field).
 FDI_STREAMS = (
-    (graph.FDI_STATE_ESTIMATE.name, "position", "position"),
-    (graph.FDI_STATE_ESTIMATE.name, "velocity", "velocity"),
-    (graph.FDI_STATE_ESTIMATE.name, "effort", "actuator_fault"),
-    (graph.FDI_SENSOR_FAULT_ESTIMATE.name, "position", "encoder_fault"),
-    (graph.FDI_SENSOR_FAULT_ESTIMATE.name, "effort", "torque_sensor_fault"),
-    (graph.FDI_RESIDUALS.name, "position", "residual_position"),
-    (graph.FDI_RESIDUALS.name, "velocity", "residual_sensor"),
-    (graph.FDI_RESIDUALS.name, "effort", "residual_torque"),
-    (graph.FDI_THRESHOLDS.name, "position", "threshold_position"),
-    (graph.FDI_THRESHOLDS.name, "velocity", "threshold_sensor"),
-    (graph.FDI_THRESHOLDS.name, "effort", "threshold_torque"),
+    (contract.FDI_STATE_ESTIMATE.name, "position", "position"),
+    (contract.FDI_STATE_ESTIMATE.name, "velocity", "velocity"),
+    (contract.FDI_STATE_ESTIMATE.name, "effort", "actuator_fault"),
+    (contract.FDI_SENSOR_FAULT_ESTIMATE.name, "position", "encoder_fault"),
+    (contract.FDI_SENSOR_FAULT_ESTIMATE.name, "effort", "torque_sensor_fault"),
+    (contract.FDI_RESIDUALS.name, "position", "residual_position"),
+    (contract.FDI_RESIDUALS.name, "velocity", "residual_sensor"),
+    (contract.FDI_RESIDUALS.name, "effort", "residual_torque"),
+    (contract.FDI_THRESHOLDS.name, "position", "threshold_position"),
+    (contract.FDI_THRESHOLDS.name, "velocity", "threshold_sensor"),
+    (contract.FDI_THRESHOLDS.name, "effort", "threshold_torque"),
 )
 #: Every (T, 4) array of estimates.npz (the published ones, the fault threshold, flags).
 STEP_FIELDS = (*(f for _, _, f in FDI_STREAMS), "threshold_fault", "sensor_fault_estimate")
@@ -288,7 +288,7 @@ def resolve_setup(
 
 
 def _default_plant_file() -> str:
-    from sinus_robot_sim.plant_node import default_plant_file
+    from sinus_robot_sim.slave import default_plant_file
 
     return str(default_plant_file())
 
@@ -421,7 +421,7 @@ def reanalyze(
     if rec.diagnostics is not None:
         recorded_fdi = score(rec, rec.diagnostics, rec.estimates)
     comparison = None
-    if graph.FDI_STATE_ESTIMATE.name in info.topics:
+    if contract.FDI_STATE_ESTIMATE.name in info.topics:
         comparison = compare_with_recorded(arrays, read_fdi_streams(bag))
     tip = tip_errors_of_bag(bag)
     summary: dict[str, Any] = {

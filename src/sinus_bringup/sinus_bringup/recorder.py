@@ -11,10 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
 
 from sinus_bringup.bag_io import BagWriter, message_class
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.node import GraphNode, StartupError, run
 
 
 class RecorderNode(GraphNode):
@@ -37,7 +37,7 @@ class RecorderNode(GraphNode):
         self.writer = BagWriter(Path(bag))
         self.writer.__enter__()
         self.subscriptions_ = []
-        for topic in graph.ALL_TOPICS:
+        for topic in contract.ALL_TOPICS:
             self.subscriptions_.append(
                 self.create_subscription(
                     message_class(topic.msgtype),
@@ -51,7 +51,7 @@ class RecorderNode(GraphNode):
             float(period), self.write_stats, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
 
-    def _callback(self, topic: graph.Topic):  # type: ignore[no-untyped-def]
+    def _callback(self, topic: contract.Topic):  # type: ignore[no-untyped-def]
         writer = self.writer
         name = topic.name
         clock = self.get_clock()

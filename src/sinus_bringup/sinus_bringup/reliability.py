@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from sinus_bringup.bag_io import read_messages
-from sinus_robot_sim import graph
+from sinus_common import contract
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
@@ -96,28 +96,28 @@ def _stamp(msg: Any) -> int:
 def read_run(bag: Path) -> Recorded:
     rec = Recorded()
     topics = [
-        graph.DIAGNOSTICS.name,
-        graph.PLANT_MEASURED_CP.name,
-        graph.MASTER_SETPOINT_CP.name,
-        graph.SERVO_JF.name,
-        graph.PLANT_MEASURED_JS.name,
+        contract.DIAGNOSTICS.name,
+        contract.PLANT_MEASURED_CP.name,
+        contract.MASTER_SETPOINT_CP.name,
+        contract.SERVO_JF.name,
+        contract.PLANT_MEASURED_JS.name,
     ]
     for topic, _t, msg in read_messages(bag, topics=topics):
-        if topic == graph.DIAGNOSTICS.name:
+        if topic == contract.DIAGNOSTICS.name:
             for s in msg.status:
                 values = {kv.key: kv.value for kv in s.values}
                 rec.statuses.append((_stamp(msg), s.name, int(s.level), s.message, values))
-        elif topic == graph.PLANT_MEASURED_JS.name:
+        elif topic == contract.PLANT_MEASURED_JS.name:
             q = np.asarray(msg.position, dtype=float)
             if q.shape == (4,):
                 rec.joints.setdefault(_stamp(msg), q)
-        elif topic == graph.SERVO_JF.name:
+        elif topic == contract.SERVO_JF.name:
             rec.command_count += 1
             effort = np.asarray(msg.effort, dtype=float)
             rec.commands.setdefault(_stamp(msg), effort)
         else:
             p = msg.pose.position
-            target = rec.tip if topic == graph.PLANT_MEASURED_CP.name else rec.tip_set
+            target = rec.tip if topic == contract.PLANT_MEASURED_CP.name else rec.tip_set
             target[_stamp(msg)] = np.array([p.x, p.y, p.z])
     rec.statuses.sort(key=lambda s: s[0])
     return rec
@@ -329,10 +329,9 @@ def judge_bad_input(status: str) -> Callable[..., dict[str, Any]]:
 
 def rogue_values(topic: str) -> tuple[str, list[float]]:
     """(field, values) the injector's rogue sends on `topic`: what marks its messages."""
+    from sinus_bringup.injector import channels_of, plausible
     from sinus_robot_sim.dynamics import load_plant_params
     from sinus_robot_sim.slave import default_plant_path
-
-    from sinus_bringup.injector import channels_of, plausible
 
     limit = [float(t) for t in load_plant_params(default_plant_path()).max_torque]
     field_name = channels_of(topic)[0]
@@ -512,8 +511,8 @@ def cases() -> list[Case]:
             judge_intruder(
                 "controller: intruders",
                 brake=False,
-                sent_on=graph.MASTER_SETPOINT_JS.name,
-                relayed_on=graph.SLAVE_SETPOINT_JS.name,
+                sent_on=contract.MASTER_SETPOINT_JS.name,
+                relayed_on=contract.SLAVE_SETPOINT_JS.name,
             ),
         ),
         Case(
@@ -523,8 +522,8 @@ def cases() -> list[Case]:
             judge_intruder(
                 "plant: commands",
                 brake=True,
-                sent_on=graph.SERVO_JF.name,
-                relayed_on=graph.PLANT_SERVO_JF.name,
+                sent_on=contract.SERVO_JF.name,
+                relayed_on=contract.PLANT_SERVO_JF.name,
             ),
         ),
         *(

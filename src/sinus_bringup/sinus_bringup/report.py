@@ -50,16 +50,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import yaml
-from sinus_fdi_observer.identification import Segment, evaluate_all, evaluation_segments
-from sinus_fdi_observer.model import (
-    DEFAULT_HORIZON,
-    MODEL_KINDS,
-    IdentifiedModel,
-    default_model_path,
-    load_model,
-)
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
 from sinus_bringup.bag_io import BagError, BagInfo, read_messages
 from sinus_bringup.fdi_score import (
@@ -81,7 +71,17 @@ from sinus_bringup.reanalyze import (
     step_arrays,
 )
 from sinus_bringup.summary import error_stats_mm, paired
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
+from sinus_fdi_observer.identification import Segment, evaluate_all, evaluation_segments
+from sinus_fdi_observer.model import (
+    DEFAULT_HORIZON,
+    MODEL_KINDS,
+    IdentifiedModel,
+    default_model_path,
+    load_model,
+)
+from sinus_fdi_observer.observers import OBSERVERS
 
 FloatArray = npt.NDArray[np.float64]
 NS = 1_000_000_000
@@ -113,24 +113,24 @@ RMS_WINDOW_S = 0.1
 
 #: Which topics each per-run figure needs; the optional ones only add marks.
 FIGURES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "model_fit": ((graph.MEASURED_JS.name, graph.SERVO_JF.name), ()),
+    "model_fit": ((contract.MEASURED_JS.name, contract.SERVO_JF.name), ()),
     "fault_estimates": (
         (
-            graph.FDI_STATE_ESTIMATE.name,
-            graph.FDI_SENSOR_FAULT_ESTIMATE.name,
-            graph.MEASURED_JS.name,
-            graph.PLANT_MEASURED_JS.name,
-            graph.SERVO_JF.name,
-            graph.PLANT_SERVO_JF.name,
+            contract.FDI_STATE_ESTIMATE.name,
+            contract.FDI_SENSOR_FAULT_ESTIMATE.name,
+            contract.MEASURED_JS.name,
+            contract.PLANT_MEASURED_JS.name,
+            contract.SERVO_JF.name,
+            contract.PLANT_SERVO_JF.name,
         ),
-        (graph.FAULT_TRUTH.name,),
+        (contract.FAULT_TRUTH.name,),
     ),
     "residuals": (
-        (graph.FDI_RESIDUALS.name, graph.FDI_THRESHOLDS.name),
-        (graph.DIAGNOSTICS.name, graph.FAULT_TRUTH.name),
+        (contract.FDI_RESIDUALS.name, contract.FDI_THRESHOLDS.name),
+        (contract.DIAGNOSTICS.name, contract.FAULT_TRUTH.name),
     ),
-    "tip_path": ((graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name), ()),
-    "tip_error": ((graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name), ()),
+    "tip_path": ((contract.PLANT_MEASURED_CP.name, contract.MASTER_SETPOINT_CP.name), ()),
+    "tip_error": ((contract.PLANT_MEASURED_CP.name, contract.MASTER_SETPOINT_CP.name), ()),
 }
 FIGURE_TITLES = {
     "model_fit": "Measured and estimated joint positions: ARX, ARX-Laguerre, fuzzy ARX-Laguerre",
@@ -271,10 +271,10 @@ def read_tip(bag: Path) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
     [m] of a run, paired as the summaries pair them (`summary.paired`)."""
     actual: dict[int, FloatArray] = {}
     desired: dict[int, FloatArray] = {}
-    topics = [graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name]
+    topics = [contract.PLANT_MEASURED_CP.name, contract.MASTER_SETPOINT_CP.name]
     for topic, _t, msg in read_messages(bag, topics=topics):
         p = msg.pose.position
-        target = actual if topic == graph.PLANT_MEASURED_CP.name else desired
+        target = actual if topic == contract.PLANT_MEASURED_CP.name else desired
         target[_stamp(msg)] = np.array([p.x, p.y, p.z])
     if not actual or not desired:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
@@ -301,7 +301,7 @@ def open_run(path: Path) -> tuple[Path, BagInfo]:
 def read_positions(bag: Path) -> tuple[npt.NDArray[np.int64], FloatArray]:
     """Stamps and measured joint positions (T, 4) of /slave/measured_js, in stamp order."""
     by_stamp: dict[int, FloatArray] = {}
-    for _topic, _t, msg in read_messages(bag, topics=[graph.MEASURED_JS.name]):
+    for _topic, _t, msg in read_messages(bag, topics=[contract.MEASURED_JS.name]):
         position = np.asarray(msg.position, dtype=float)
         if position.size == N_JOINTS:
             by_stamp[_stamp(msg)] = position
@@ -314,10 +314,10 @@ def load_run(path: Path, observers: Sequence[str]) -> RunData:
     bag, info = open_run(path)
     run_dir = run_directory(bag)
     data = RunData(run_dir, bag, info, read_run_summary(run_dir))
-    if graph.MEASURED_JS.name in info.topics:
+    if contract.MEASURED_JS.name in info.topics:
         data.recording = load_recording(bag)
         rec = data.recording
-        if graph.PLANT_MEASURED_JS.name in info.topics:
+        if contract.PLANT_MEASURED_JS.name in info.topics:
             data.input_stamps, data.input_positions = rec.stamps, rec.measured
         else:  # load_recording keeps the steps the plant reported too: none here
             data.input_stamps, data.input_positions = read_positions(bag)
@@ -325,7 +325,10 @@ def load_run(path: Path, observers: Sequence[str]) -> RunData:
     observer = str(
         data.summary.get("observer") or _recorded_param(run_dir, "observer", "diagnosis")
     )
-    if graph.FDI_RESIDUALS.name in info.topics or graph.FDI_STATE_ESTIMATE.name in info.topics:
+    if (
+        contract.FDI_RESIDUALS.name in info.topics
+        or contract.FDI_STATE_ESTIMATE.name in info.topics
+    ):
         streams = read_fdi_streams(bag)
         stamps = np.array(sorted(set().union(*(set(v) for v in streams.values()))), dtype=np.int64)
         nan = np.full(N_JOINTS, np.nan)
@@ -344,7 +347,7 @@ def load_run(path: Path, observers: Sequence[str]) -> RunData:
             stamps = arrays.pop("stamps")
             label = f"{OBSERVER_LABELS.get(name, name)} (replayed)"
             data.overlays.append(Overlay(label, stamps, arrays))
-    if graph.PLANT_MEASURED_CP.name in info.topics:
+    if contract.PLANT_MEASURED_CP.name in info.topics:
         data.tip_stamps, data.tip_actual, data.tip_desired = read_tip(bag)
     return data
 

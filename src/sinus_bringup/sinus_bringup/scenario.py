@@ -21,9 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_robot_sim.joints import JOINT_NAMES
-from sinus_robot_sim.yaml_errors import describe
 
 from sinus_bringup import scenario_files
 from sinus_bringup.bag_io import BagInfo, inspect_bag, read_messages
@@ -39,7 +36,10 @@ from sinus_bringup.processes import (
     wait_until,
 )
 from sinus_bringup.summary import bag_metrics, lost_messages
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.joints import JOINT_NAMES
+from sinus_common.yaml_errors import describe
+from sinus_fdi_observer.observers import OBSERVERS
 
 CONTROLLERS = ("flc", "oflc", "adaptive")  # sinus_ftc_controller.controller_node.CONTROLLERS
 MODES = ("lockstep", "realtime")
@@ -71,23 +71,23 @@ INJECTOR_NAMES = {"rogue": "rogue", "bad": "fuzzer"}
 
 # What "connected" means: per topic, at least this many publishers and subscriptions.
 EXPECTED_GRAPH = {
-    graph.CLOCK.name: (1, 2),
-    graph.MASTER_SETPOINT_JS.name: (1, 2),  # bridge, recorder
-    graph.SLAVE_SETPOINT_JS.name: (1, 2),  # bridge -> controller, recorder
-    graph.MASTER_SETPOINT_CP.name: (1, 1),
-    graph.PLANT_MEASURED_JS.name: (1, 2),
-    graph.MEASURED_JS.name: (1, 3),
-    graph.SERVO_JF.name: (1, 3),
-    graph.PLANT_SERVO_JF.name: (1, 2),
-    graph.PLANT_MEASURED_CP.name: (1, 1),
-    graph.PLANT_BACKBONE.name: (1, 1),
-    graph.DIAGNOSTICS.name: (3, 1),
-    graph.FAULT_TRUTH.name: (1, 1),
-    graph.FDI_STATE_ESTIMATE.name: (1, 1),
-    graph.FDI_SENSOR_FAULT_ESTIMATE.name: (1, 1),
-    graph.FDI_RESIDUALS.name: (1, 1),
-    graph.FDI_THRESHOLDS.name: (1, 1),
-    graph.FTC_GAINS.name: (1, 1),
+    contract.CLOCK.name: (1, 2),
+    contract.MASTER_SETPOINT_JS.name: (1, 2),  # bridge, recorder
+    contract.SLAVE_SETPOINT_JS.name: (1, 2),  # bridge -> controller, recorder
+    contract.MASTER_SETPOINT_CP.name: (1, 1),
+    contract.PLANT_MEASURED_JS.name: (1, 2),
+    contract.MEASURED_JS.name: (1, 3),
+    contract.SERVO_JF.name: (1, 3),
+    contract.PLANT_SERVO_JF.name: (1, 2),
+    contract.PLANT_MEASURED_CP.name: (1, 1),
+    contract.PLANT_BACKBONE.name: (1, 1),
+    contract.DIAGNOSTICS.name: (3, 1),
+    contract.FAULT_TRUTH.name: (1, 1),
+    contract.FDI_STATE_ESTIMATE.name: (1, 1),
+    contract.FDI_SENSOR_FAULT_ESTIMATE.name: (1, 1),
+    contract.FDI_RESIDUALS.name: (1, 1),
+    contract.FDI_THRESHOLDS.name: (1, 1),
+    contract.FTC_GAINS.name: (1, 1),
 }
 
 
@@ -158,7 +158,7 @@ def _default_files() -> dict[tuple[str, str], Path]:
     """(node, parameter) -> the file that node reads when the parameter is empty."""
     from sinus_fdi_observer.model import default_model_path
     from sinus_fdi_observer.settings import default_settings_path
-    from sinus_robot_sim.plant_node import default_plant_file
+    from sinus_robot_sim.slave import default_plant_file
 
     plant = Path(default_plant_file())
     return {
@@ -375,11 +375,11 @@ class Run:
                     }
                     self.started = True
                     if opts.mode == "lockstep":
-                        orchestrator.call_start(graph.PLANT_START_SERVICE)
+                        orchestrator.call_start(contract.PLANT_START_SERVICE)
                         self.wait_lockstep_done()
                     else:
-                        orchestrator.call_start(graph.MASTER_START_SERVICE)
-                        orchestrator.call_start(graph.PLANT_START_SERVICE)
+                        orchestrator.call_start(contract.MASTER_START_SERVICE)
+                        orchestrator.call_start(contract.PLANT_START_SERVICE)
                         self.wait_realtime()
                     self.stop_injectors()
                 published = self.stop_nodes()
@@ -558,7 +558,7 @@ class Run:
     def lockstep_progress(self) -> int:
         """/clock messages so far (step + 1): the recorder's count, or the orchestration's
         own view of /clock when that is ahead (or the recorder was killed)."""
-        count = self.recorded().get(graph.CLOCK.name, 0)
+        count = self.recorded().get(contract.CLOCK.name, 0)
         if self.clock_watch is not None and self.clock_watch.latest_ns >= 0:
             seen = round(self.clock_watch.latest_ns * 1e-9 * self.opts.rate_hz) + 1
             count = max(count, seen)
@@ -676,10 +676,10 @@ class Run:
 
 # Streams with one message per step in lock-step (the recovery check counts them).
 PER_STEP_TOPICS = (
-    graph.CLOCK.name,
-    graph.PLANT_MEASURED_JS.name,
-    graph.MEASURED_JS.name,
-    graph.PLANT_MEASURED_CP.name,
+    contract.CLOCK.name,
+    contract.PLANT_MEASURED_JS.name,
+    contract.MEASURED_JS.name,
+    contract.PLANT_MEASURED_CP.name,
 )
 
 
@@ -691,7 +691,7 @@ def recovered_record(bag: Path, info: BagInfo, rate_hz: float) -> dict[str, Any]
     stamps: dict[str, set[int]] = {t: set() for t in PER_STEP_TOPICS}
     dt_ns = round(1e9 / rate_hz)
     for topic, _log_ns, msg in read_messages(bag, topics=PER_STEP_TOPICS):
-        stamp = msg.clock if topic == graph.CLOCK.name else msg.header.stamp
+        stamp = msg.clock if topic == contract.CLOCK.name else msg.header.stamp
         stamps[topic].add(round((int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) / dt_ns))
     last = min((max(v) for v in stamps.values() if v), default=-1)
     missing = {
@@ -723,7 +723,7 @@ class ClockWatch:
         self.latest_ns = -1
         self.node = rclpy.create_node("orchestrator_clock", context=context)
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(Clock, graph.CLOCK.name, self._on_clock, qos)
+        self.node.create_subscription(Clock, contract.CLOCK.name, self._on_clock, qos)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -763,11 +763,14 @@ class _Orchestrator:
 
         self.expected = dict(EXPECTED_GRAPH)
         if not lockstep:
-            del self.expected[graph.CLOCK.name]  # real time runs on the system clock
+            del self.expected[contract.CLOCK.name]  # real time runs on the system clock
         if observer_based:
             # oflc / adaptive read the estimates: the controller must be matched to them
             # (besides the recorder) before step 0, or it answers step 0 without them.
-            for topic in (graph.FDI_STATE_ESTIMATE.name, graph.FDI_SENSOR_FAULT_ESTIMATE.name):
+            for topic in (
+                contract.FDI_STATE_ESTIMATE.name,
+                contract.FDI_SENSOR_FAULT_ESTIMATE.name,
+            ):
                 publishers, subscribers = self.expected[topic]
                 self.expected[topic] = (publishers, max(subscribers, 2))
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
@@ -808,7 +811,7 @@ class _Orchestrator:
 
     def _snapshot_once(self) -> dict[str, dict[str, list[str]]]:
         out = {}
-        for topic in graph.ALL_TOPICS:
+        for topic in contract.ALL_TOPICS:
             pubs = self.node.get_publishers_info_by_topic(topic.name)
             subs = self.node.get_subscriptions_info_by_topic(topic.name)
             out[topic.name] = {
@@ -962,7 +965,7 @@ def _parse_injection(
             f"--inject {text}: expected KIND:TOPIC@T[+D] with KIND one of "
             f"{', '.join(INJECTOR_NAMES)}, e.g. rogue:/slave/servo_jf@1.0+0.5"
         )
-    joints = [t.name for t in graph.ALL_TOPICS if t.msgtype == "sensor_msgs/msg/JointState"]
+    joints = [t.name for t in contract.ALL_TOPICS if t.msgtype == "sensor_msgs/msg/JointState"]
     if topic not in joints:
         parser.error(f"--inject {text}: {topic} is not a JointState topic ({', '.join(joints)})")
     at_text, plus, for_text = when.partition("+")

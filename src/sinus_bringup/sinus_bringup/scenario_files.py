@@ -14,9 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+
+from sinus_common.yaml_errors import describe
 from sinus_robot_sim.faults import FaultScenarioError, FaultSpec, parse_faults
 from sinus_robot_sim.link import LinkFault, parse_link
-from sinus_robot_sim.yaml_errors import describe
 
 TRAJECTORIES = ("sinus_access", "multisine", "steps", "hold")
 

@@ -12,10 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sinus_robot_sim.joints import JOINT_NAMES
 
 from sinus_bringup.bag_io import read_messages
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.joints import JOINT_NAMES
 
 
 def _stamp(msg: Any) -> int:
@@ -64,10 +64,10 @@ def tip_errors_of_bag(bag: Path) -> np.ndarray:
     """The per-step tip error [m] of a recorded run."""
     tip: dict[int, np.ndarray] = {}
     tip_set: dict[int, np.ndarray] = {}
-    topics = [graph.PLANT_MEASURED_CP.name, graph.MASTER_SETPOINT_CP.name]
+    topics = [contract.PLANT_MEASURED_CP.name, contract.MASTER_SETPOINT_CP.name]
     for topic, _t, msg in read_messages(bag, topics=topics):
         p = msg.pose.position
-        target = tip if topic == graph.PLANT_MEASURED_CP.name else tip_set
+        target = tip if topic == contract.PLANT_MEASURED_CP.name else tip_set
         target[_stamp(msg)] = np.array([p.x, p.y, p.z])
     return tip_errors(tip, tip_set)
 
@@ -81,17 +81,17 @@ def bag_metrics(bag: Path) -> dict[str, Any]:
     counts: Counter[str] = Counter()
     for topic, _t, msg in read_messages(bag):
         counts[topic] += 1
-        if topic == graph.PLANT_MEASURED_CP.name:
+        if topic == contract.PLANT_MEASURED_CP.name:
             p = msg.pose.position
             tip[_stamp(msg)] = np.array([p.x, p.y, p.z])
-        elif topic == graph.MASTER_SETPOINT_CP.name:
+        elif topic == contract.MASTER_SETPOINT_CP.name:
             p = msg.pose.position
             tip_set[_stamp(msg)] = np.array([p.x, p.y, p.z])
-        elif topic in (graph.PLANT_MEASURED_JS.name, graph.MASTER_SETPOINT_JS.name):
+        elif topic in (contract.PLANT_MEASURED_JS.name, contract.MASTER_SETPOINT_JS.name):
             q = np.asarray(msg.position, dtype=float)
             if q.shape != (len(JOINT_NAMES),):
                 continue  # an injected malformed message (the nodes dropped it)
-            (q_meas if topic == graph.PLANT_MEASURED_JS.name else q_set)[_stamp(msg)] = q
+            (q_meas if topic == contract.PLANT_MEASURED_JS.name else q_set)[_stamp(msg)] = q
     errors = tip_errors(tip, tip_set)
     measured, desired = paired(q_meas, q_set)
     if measured.size:

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap_ros2.reader import read_ros2_messages
-from sinus_bringup.bag_io import TYPESTORE, BagWriter, read_messages, read_raw
 
-from sinus_robot_sim import graph
+from sinus_bringup.bag_io import TYPESTORE, BagWriter, read_messages, read_raw
+from sinus_common import contract
 
 
 def joint_state_cdr(t_ns: int, value: float) -> bytes:
@@ -28,15 +28,17 @@ def joint_state_cdr(t_ns: int, value: float) -> bytes:
 def write_bag(path: Path, n: int) -> list[bytes]:
     payloads = [joint_state_cdr(i * 2_000_000, float(i)) for i in range(n)]
     with BagWriter(path) as writer:
-        writer.add_topic(graph.MEASURED_JS.name, graph.MEASURED_JS.msgtype, [graph.MEASURED_JS.qos])
+        writer.add_topic(
+            contract.MEASURED_JS.name, contract.MEASURED_JS.msgtype, [contract.MEASURED_JS.qos]
+        )
         for i, cdr in enumerate(payloads):
-            writer.write(graph.MEASURED_JS.name, i * 2_000_000, cdr)
+            writer.write(contract.MEASURED_JS.name, i * 2_000_000, cdr)
     return payloads
 
 
 def test_round_trip_keeps_payloads_bytes(tmp_path: Path) -> None:
     payloads = write_bag(tmp_path / "bag", 25)
-    assert read_raw(tmp_path / "bag") == {graph.MEASURED_JS.name: payloads}
+    assert read_raw(tmp_path / "bag") == {contract.MEASURED_JS.name: payloads}
 
 
 def test_round_trip_deserialises_with_rosbags(tmp_path: Path) -> None:
@@ -58,7 +60,7 @@ def test_offered_qos_is_recorded(tmp_path: Path) -> None:
     write_bag(tmp_path / "bag", 1)
     metadata = (tmp_path / "bag" / "metadata.yaml").read_text()
     assert "transient_local" in metadata or "durability: 1" in metadata
-    assert f"depth: {graph.STREAM_DEPTH}" in metadata
+    assert f"depth: {contract.STREAM_DEPTH}" in metadata
 
 
 def test_writer_refuses_existing_bag(tmp_path: Path) -> None:

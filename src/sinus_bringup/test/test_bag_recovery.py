@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from sinus_bringup.bag_io import (
     TYPESTORE,
     BagError,
@@ -23,12 +24,11 @@ from sinus_bringup.bag_io import (
     read_raw_messages,
     require_topics,
 )
-
-from sinus_robot_sim import graph
+from sinus_common import contract
 
 STEP_NS = 2_000_000  # 500 Hz
-MEASURED = graph.MEASURED_JS
-COMMAND = graph.SERVO_JF
+MEASURED = contract.MEASURED_JS
+COMMAND = contract.SERVO_JF
 
 
 def joint_state_cdr(t_ns: int, value: float) -> bytes:
@@ -115,7 +115,7 @@ def test_offered_qos_is_reported_per_topic(complete_bag: tuple[Path, list[RawMes
     assert qos == [
         {
             "history": "keep_last",
-            "depth": graph.STREAM_DEPTH,
+            "depth": contract.STREAM_DEPTH,
             "reliability": "reliable",
             "durability": "transient_local",
             "deadline": None,

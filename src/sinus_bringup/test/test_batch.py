@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from sinus_fdi_observer.pipeline import replay
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.joints import N_JOINTS
-from sinus_robot_sim.kinematics import tip_pose
-from sinus_robot_sim.slave import default_plant_path, seeded_slave
 
 from sinus_bringup import batch, benchmark
+from sinus_common.joints import N_JOINTS
+from sinus_fdi_observer.pipeline import replay
+from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.kinematics import tip_pose
+from sinus_robot_sim.slave import default_plant_path, seeded_slave
 
 DT_NS = 2_000_000
 DEFLECTION = 2

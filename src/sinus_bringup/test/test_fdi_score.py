@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from sinus_bringup.benchmark import aggregate
 from sinus_bringup.fdi_score import JointEvents, Recording, TruthFault, score, true_fault_values
 

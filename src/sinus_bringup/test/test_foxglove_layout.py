@@ -9,12 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from sinus_bringup.bag_io import message_class
-from sinus_robot_sim.joints import JOINT_NAMES
-
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.joints import JOINT_NAMES
 
 LAYOUT = Path(__file__).resolve().parents[1] / "config" / "foxglove" / "sinus_teleop_layout.json"
-TOPICS = {t.name: t.msgtype for t in graph.ALL_TOPICS}
+TOPICS = {t.name: t.msgtype for t in contract.ALL_TOPICS}
 PATH = re.compile(r"^(?P<topic>/[\w/]+)\.(?P<field>\w+)\[(?P<index>\d+)\]$")
 
 
@@ -52,11 +51,11 @@ def test_plot_paths_name_real_topics_fields_and_joints() -> None:
 def test_three_d_and_diagnostics_panels_show_the_backbone_and_the_diagnosis() -> None:
     config = _layout()["configById"]
     three_d = next(v for k, v in config.items() if k.startswith("3D!"))
-    assert graph.PLANT_BACKBONE.name in three_d["topics"]
+    assert contract.PLANT_BACKBONE.name in three_d["topics"]
     assert set(three_d["topics"]) <= set(TOPICS)
-    assert three_d["followTf"] == graph.BASE_FRAME
+    assert three_d["followTf"] == contract.BASE_FRAME
     diagnostics = [v for k, v in config.items() if k.startswith("Diagnostic")]
     assert len(diagnostics) == 2
-    assert all(v["topicToRender"] == graph.DIAGNOSTICS.name for v in diagnostics)
+    assert all(v["topicToRender"] == contract.DIAGNOSTICS.name for v in diagnostics)
     detail = next(v for v in diagnostics if "selectedName" in v)
     assert detail["selectedName"] in {f"diagnosis: {j}" for j in JOINT_NAMES}

@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+
 from sinus_bringup.perf import (
     answer_stats,
     cpu_seconds,

@@ -26,16 +26,16 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sinus_bringup.bag_io import TYPESTORE, BagWriter, RawMessage, inspect_bag, read_raw_messages
 
 from sinus_bringup import play, processes
-from sinus_robot_sim import graph
+from sinus_bringup.bag_io import TYPESTORE, BagWriter, RawMessage, inspect_bag, read_raw_messages
+from sinus_common import contract
 
 STEP_NS = 20_000_000  # 50 Hz
 STEPS = 51  # 0 .. 1.0 s
 RECORDED_CLOCK_OFFSET_NS = 500 * 10**9  # the recorded /clock is told apart by its values
-MEASURED = graph.MEASURED_JS.name
-COMMAND = graph.SERVO_JF.name
+MEASURED = contract.MEASURED_JS.name
+COMMAND = contract.SERVO_JF.name
 
 
 def joint_state_cdr(t_ns: int, value: float) -> bytes:
@@ -63,11 +63,11 @@ def clock_cdr(t_ns: int) -> bytes:
 def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("play") / "bag"
     with BagWriter(path, flush_period_s=None) as writer:
-        for topic in (graph.CLOCK, graph.MEASURED_JS, graph.SERVO_JF):
+        for topic in (contract.CLOCK, contract.MEASURED_JS, contract.SERVO_JF):
             writer.add_topic(topic.name, topic.msgtype, [topic.qos])
         for k in range(STEPS):
             t = k * STEP_NS
-            writer.write(graph.CLOCK.name, t, clock_cdr(t + RECORDED_CLOCK_OFFSET_NS))
+            writer.write(contract.CLOCK.name, t, clock_cdr(t + RECORDED_CLOCK_OFFSET_NS))
             writer.write(MEASURED, t, joint_state_cdr(t, float(k)))
             writer.write(COMMAND, t + 1_000_000, joint_state_cdr(t, k + 0.5))
             if k == 30:
@@ -113,7 +113,7 @@ def test_qos_keeps_a_recorded_history_and_falls_back_to_the_graph() -> None:
     )
     assert (profile.depth, profile.reliability) == (7, ReliabilityPolicy.BEST_EFFORT)
     assert profile.durability == DurabilityPolicy.VOLATILE
-    assert play.qos_profile([], graph.DIAGNOSTICS.qos) == graph.DIAGNOSTICS.qos
+    assert play.qos_profile([], contract.DIAGNOSTICS.qos) == contract.DIAGNOSTICS.qos
 
 
 def test_recorded_qos_is_what_the_plan_offers(bag: Path) -> None:
@@ -121,7 +121,7 @@ def test_recorded_qos_is_what_the_plan_offers(bag: Path) -> None:
     offered = {t.name: t.qos for t in plan.topics}
     assert offered[MEASURED].durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert offered[MEASURED].reliability == ReliabilityPolicy.RELIABLE
-    assert offered[MEASURED].depth == graph.STREAM_DEPTH
+    assert offered[MEASURED].depth == contract.STREAM_DEPTH
 
 
 def test_remaps_and_ros_args_are_told_apart() -> None:
@@ -146,7 +146,7 @@ def test_plan_filters_offsets_and_remaps(bag: Path) -> None:
     assert len(plan.messages) == 2 * 26
     assert (plan.clock, plan.clock_hz) == (True, 0.0)
     plan = play.make_plan(play.parse_args([str(bag), "--exclude-topics", COMMAND]))
-    assert [t.name for t in plan.topics] == [graph.CLOCK.name, MEASURED]  # /clock as recorded
+    assert [t.name for t in plan.topics] == [contract.CLOCK.name, MEASURED]  # /clock as recorded
     plan = play.make_plan(play.parse_args([str(bag), "--topics", COMMAND, "--clock", "40"]))
     assert [t.name for t in plan.topics] == [COMMAND] and plan.clock_hz == 40.0
 
@@ -324,7 +324,7 @@ def test_plays_the_recorded_bytes_in_order_at_the_rate(
 ) -> None:
     from sensor_msgs.msg import JointState
 
-    listener = listen({MEASURED: JointState, COMMAND: JointState, graph.CLOCK.name: Clock})
+    listener = listen({MEASURED: JointState, COMMAND: JointState, contract.CLOCK.name: Clock})
     player = start_player(str(bag), "--rate", "2", installed=True)  # as `ros2 run` starts it
     assert listener.spin_until(
         lambda: len(listener.got[MEASURED]) == STEPS and len(listener.got[COMMAND]) == STEPS,
@@ -333,8 +333,10 @@ def test_plays_the_recorded_bytes_in_order_at_the_rate(
     assert player.finish() == 0, player.stderr
     assert listener.data(MEASURED) == [m.data for m in recorded(bag, MEASURED)]
     assert listener.data(COMMAND) == [m.data for m in recorded(bag, COMMAND)]
-    assert listener.spin_until(lambda: len(listener.got[graph.CLOCK.name]) == STEPS, 10.0)
-    assert listener.data(graph.CLOCK.name) == [m.data for m in recorded(bag, graph.CLOCK.name)]
+    assert listener.spin_until(lambda: len(listener.got[contract.CLOCK.name]) == STEPS, 10.0)
+    assert listener.data(contract.CLOCK.name) == [
+        m.data for m in recorded(bag, contract.CLOCK.name)
+    ]
     summary = player.stdout.strip().splitlines()[-1]
     assert summary.startswith("played 153 messages of 3 topics, 1.001 s of bag time in ")
     # 1.001 s of bag time at rate 2 takes 0.5 s: the player paces on the monotonic clock,
@@ -469,7 +471,7 @@ def test_a_subscriber_that_lags_loses_nothing(
     n = 6500
     path = tmp_path / "long"
     with BagWriter(path, flush_period_s=None) as writer:
-        writer.add_topic("/count", "std_msgs/msg/UInt32", [graph.STREAM_QOS])
+        writer.add_topic("/count", "std_msgs/msg/UInt32", [contract.qos_profile(contract.STREAM)])
         cls = TYPESTORE.types["std_msgs/msg/UInt32"]
         for i in range(n):
             cdr = bytes(TYPESTORE.serialize_cdr(cls(data=i), "std_msgs/msg/UInt32"))

@@ -4,9 +4,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from sinus_bringup.processes import NodeProcess, isolated_domain, ros_environment, wait_until
 
 from sinus_bringup import processes
+from sinus_bringup.processes import NodeProcess, isolated_domain, ros_environment, wait_until
 
 
 @pytest.fixture(autouse=True)

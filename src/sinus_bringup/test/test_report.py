@@ -12,16 +12,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sinus_bringup.bag_io import TYPESTORE, BagInfo, BagWriter
-from sinus_bringup.fdi_score import JointEvents, Recording, TruthFault
-from sinus_fdi_observer.settings import default_settings_path
 
 from sinus_bringup import reanalyze, report
-from sinus_robot_sim import graph
+from sinus_bringup.bag_io import TYPESTORE, BagInfo, BagWriter
+from sinus_bringup.fdi_score import JointEvents, Recording, TruthFault
+from sinus_common import contract
+from sinus_fdi_observer.settings import default_settings_path
 
 MS = 1_000_000
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-ALL_TOPICS = [t.name for t in graph.ALL_TOPICS]
+ALL_TOPICS = [t.name for t in contract.ALL_TOPICS]
 
 
 def assert_png(path: Path, min_bytes: int = 10_000) -> None:
@@ -48,7 +48,7 @@ def test_every_figure_is_planned_for_a_full_bag() -> None:
 
 
 def test_a_figure_without_its_topics_is_skipped_naming_them() -> None:
-    possible, skipped = report.plan_figures([graph.MEASURED_JS.name, graph.SERVO_JF.name])
+    possible, skipped = report.plan_figures([contract.MEASURED_JS.name, contract.SERVO_JF.name])
     assert possible == ["model_fit"]
     assert "/fdi/residuals" in skipped["residuals"]
     assert "/fdi/thresholds" in skipped["residuals"]
@@ -238,12 +238,12 @@ def tip_only_run(root: Path, n: int = 200) -> Path:
     run = root / "tip_only"
     run.mkdir(parents=True)
     with BagWriter(run / "bag") as writer:
-        for topic in (graph.PLANT_MEASURED_CP, graph.MASTER_SETPOINT_CP):
+        for topic in (contract.PLANT_MEASURED_CP, contract.MASTER_SETPOINT_CP):
             writer.add_topic(topic.name, topic.msgtype, [topic.qos])
         for k in range(n):
             t = k * 2 * MS
-            writer.write(graph.MASTER_SETPOINT_CP.name, t, pose_cdr(t, 0.04 + 1e-5 * k))
-            writer.write(graph.PLANT_MEASURED_CP.name, t, pose_cdr(t, 0.04 + 1e-5 * k + 1e-4))
+            writer.write(contract.MASTER_SETPOINT_CP.name, t, pose_cdr(t, 0.04 + 1e-5 * k))
+            writer.write(contract.PLANT_MEASURED_CP.name, t, pose_cdr(t, 0.04 + 1e-5 * k + 1e-4))
     (run / "summary.json").write_text(json.dumps({"scenario": "normal", "controller": "flc"}))
     return run
 
@@ -280,7 +280,7 @@ def test_the_commands_refuse_a_bag_without_their_topics(
     assert not (tmp_path / "re").exists()
     empty = tmp_path / "clock_only"
     with BagWriter(empty / "bag") as writer:
-        writer.add_topic(graph.CLOCK.name, graph.CLOCK.msgtype, [graph.CLOCK.qos])
+        writer.add_topic(contract.CLOCK.name, contract.CLOCK.msgtype, [contract.CLOCK.qos])
     assert report.main([str(empty), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "none of the figures can be drawn" in err

@@ -3,9 +3,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from sinus_bringup.scenario_files import ScenarioError
 
 from sinus_bringup import scenario_files
+from sinus_bringup.scenario_files import ScenarioError
 
 # The catalogue lives with the bridge that injects its faults (sinus_robot_sim).
 CATALOGUE = Path(__file__).resolve().parents[2] / "sinus_robot_sim" / "config" / "scenarios"

@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+
 from sinus_bringup.summary import error_stats_mm, lost_messages, paired
 
 

@@ -37,9 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.dynamics import PlantParams
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_fdi_observer.observers import (
     OBSERVERS,
     ModelObserver,
@@ -50,6 +49,7 @@ from sinus_fdi_observer.observers import (
     StateSpaceModel,
     step_together,
 )
+from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
 

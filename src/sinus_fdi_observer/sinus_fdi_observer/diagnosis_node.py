@@ -12,7 +12,7 @@ When measurements stop, every joint goes STALE (real time: after stale_after_s o
 node's clock; lock-step, where /clock then stands still: after lockstep_stale_after_s of
 wall time, unless the run reached duration_s), again every second while it lasts.
 
-Every message received passes an `InputGate` first (sinus_robot_sim.input_checks): the
+Every message received passes an `InputGate` first (sinus_common.gates): the
 four joints by name, finite values within the slave's physical range (`input_range`), a
 stamp later than the last accepted one and not far from the node's clock
 (`clock_reference`). A bad one is dropped and counted (stats json `dropped`, the input
@@ -32,26 +32,27 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.conversions import (
+
+from sinus_common import contract
+from sinus_common.conversions import (
     MessageError,
     diagnostic_status,
     joint_state,
     stamp_ns,
     time_msg,
 )
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.input_checks import InputGate, input_range
-from sinus_robot_sim.joints import JOINT_NAMES, ConfigError
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.plant_node import default_plant_file
-from sinus_robot_sim.safety import status_of_gates
-
+from sinus_common.gates import InputGate
+from sinus_common.joints import JOINT_NAMES, ConfigError
+from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.safety import status_of_gates
 from sinus_fdi_observer.diagnosis import STALE, DiagnosisStep
 from sinus_fdi_observer.model import ModelError, default_model_path
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_fdi_observer.pipeline import MODELS, Measurement, StepPairer, build_core
 from sinus_fdi_observer.settings import SettingsError, default_settings_path
-from sinus_robot_sim import graph
+from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.ranges import input_range
+from sinus_robot_sim.slave import default_plant_file
 
 #: What the node reads of each input.
 MEASURED_CHANNELS = ("position", "velocity", "effort")
@@ -127,8 +128,8 @@ class DiagnosisNode(GraphNode):
         self.gates = {
             topic: InputGate(topic, channels, physical, clock_tolerance_ns=tolerance_ns)
             for topic, channels in (
-                (graph.MEASURED_JS.name, MEASURED_CHANNELS),
-                (graph.SERVO_JF.name, COMMAND_CHANNELS),
+                (contract.MEASURED_JS.name, MEASURED_CHANNELS),
+                (contract.SERVO_JF.name, COMMAND_CHANNELS),
             )
         }
         # The latest stamps accepted per topic: the status of a step counts only what was
@@ -186,19 +187,22 @@ class DiagnosisNode(GraphNode):
                 clock=steady,
             )
 
-        self.pub_estimate = self.counted_publisher(graph.FDI_STATE_ESTIMATE, JointState)
-        self.pub_sensor = self.counted_publisher(graph.FDI_SENSOR_FAULT_ESTIMATE, JointState)
-        self.pub_residuals = self.counted_publisher(graph.FDI_RESIDUALS, JointState)
-        self.pub_thresholds = self.counted_publisher(graph.FDI_THRESHOLDS, JointState)
-        self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
+        self.pub_estimate = self.counted_publisher(contract.FDI_STATE_ESTIMATE, JointState)
+        self.pub_sensor = self.counted_publisher(contract.FDI_SENSOR_FAULT_ESTIMATE, JointState)
+        self.pub_residuals = self.counted_publisher(contract.FDI_RESIDUALS, JointState)
+        self.pub_thresholds = self.counted_publisher(contract.FDI_THRESHOLDS, JointState)
+        self.pub_diag = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
         self.create_subscription(
-            JointState, graph.MEASURED_JS.name, self.on_measured, self._input_qos(graph.MEASURED_JS)
+            JointState,
+            contract.MEASURED_JS.name,
+            self.on_measured,
+            self._input_qos(contract.MEASURED_JS),
         )
         self.create_subscription(
-            JointState, graph.SERVO_JF.name, self.on_command, self._input_qos(graph.SERVO_JF)
+            JointState, contract.SERVO_JF.name, self.on_command, self._input_qos(contract.SERVO_JF)
         )
 
-    def _input_qos(self, topic: graph.Topic) -> QoSProfile:
+    def _input_qos(self, topic: contract.Topic) -> QoSProfile:
         """The graph's QoS, but in lock-step keeping every sample until it is taken.
 
         In lock-step each measurement waits for the command stamped at the one before, so
@@ -254,7 +258,7 @@ class DiagnosisNode(GraphNode):
         return t_ns, values
 
     def on_command(self, msg: JointState) -> None:
-        accepted = self.gate(graph.SERVO_JF.name, msg)
+        accepted = self.gate(contract.SERVO_JF.name, msg)
         if accepted is None:
             return
         t_ns, values = accepted
@@ -262,7 +266,7 @@ class DiagnosisNode(GraphNode):
         self.process()
 
     def on_measured(self, msg: JointState) -> None:
-        accepted = self.gate(graph.MEASURED_JS.name, msg)
+        accepted = self.gate(contract.MEASURED_JS.name, msg)
         if accepted is None:
             return
         t_ns, v = accepted

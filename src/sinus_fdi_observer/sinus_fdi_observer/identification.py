@@ -50,8 +50,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, signal
 from scipy.interpolate import RegularGridInterpolator
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_fdi_observer.fuzzy import (
     TABLE3_CHANGE_UNIVERSE,
     TABLE3_ERROR_UNIVERSE,

@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sinus_robot_sim.joints import JOINT_NAMES
 
+from sinus_common.joints import JOINT_NAMES
 from sinus_fdi_observer.identification import (
     IdentificationError,
     IdentifyOptions,

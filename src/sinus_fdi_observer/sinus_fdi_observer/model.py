@@ -56,9 +56,9 @@ from typing import Any
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
-from sinus_robot_sim.yaml_errors import describe
 
+from sinus_common.joints import JOINT_NAMES, N_JOINTS, ConfigError
+from sinus_common.yaml_errors import describe
 from sinus_fdi_observer.fuzzy import (
     TABLE3_CHANGE_UNIVERSE,
     TABLE3_ERROR_UNIVERSE,

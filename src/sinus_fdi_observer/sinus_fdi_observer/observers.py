@@ -44,8 +44,9 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
+
+from sinus_common.joints import N_JOINTS
 from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
-from sinus_robot_sim.joints import N_JOINTS
 
 FloatArray = npt.NDArray[np.float64]
 

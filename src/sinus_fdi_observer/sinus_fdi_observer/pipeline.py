@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.dynamics import PlantParams
 
 from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
 from sinus_fdi_observer.model import IdentifiedModel, load_model
 from sinus_fdi_observer.observers import OutputCorrector, StateSpaceModel
 from sinus_fdi_observer.settings import diagnosis_config
+from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
 

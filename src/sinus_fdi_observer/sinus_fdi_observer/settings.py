@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 import yaml
-from sinus_robot_sim.joints import N_JOINTS
-from sinus_robot_sim.yaml_errors import describe
 
+from sinus_common.joints import N_JOINTS
+from sinus_common.yaml_errors import describe
 from sinus_fdi_observer.diagnosis import DiagnosisConfig, ThresholdShape
 from sinus_fdi_observer.observers import OBSERVERS, ObserverGains
 

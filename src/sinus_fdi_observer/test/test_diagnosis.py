@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.signal import cont2discrete
+
 from sinus_fdi_observer.diagnosis import (
     ERROR,
     OK,
@@ -28,7 +29,7 @@ from sinus_robot_sim.dynamics import (
     gravity_elastic,
     load_plant_params,
 )
-from sinus_robot_sim.plant_node import default_plant_file
+from sinus_robot_sim.slave import default_plant_file
 
 DT = 0.002
 # Joint acceleration per N*m of motor torque, of the order of the slave's (config/plant.yaml)

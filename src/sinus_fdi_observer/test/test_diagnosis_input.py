@@ -20,20 +20,20 @@ from hypothesis import strategies as st
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from sinus_fdi_observer.diagnosis_node import INPUT_STATUS, DiagnosisNode
-from sinus_robot_sim.conversions import joint_state, stamp_ns
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.input_checks import drive_speed_limit, input_range
-from sinus_robot_sim.joints import JOINT_NAMES
-from sinus_robot_sim.plant_node import default_plant_file
 
 from sinus_bringup import processes
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.joints import JOINT_NAMES
+from sinus_fdi_observer.diagnosis_node import INPUT_STATUS, DiagnosisNode
+from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.ranges import drive_speed_limit, input_range
+from sinus_robot_sim.slave import default_plant_file
 
 DT_NS = 2_000_000  # 500 Hz lock-step stamps
 T0_NS = 1_000_000_000  # the first step's stamp: /clock 0 would switch the clock check off
-MEASURED = graph.MEASURED_JS.name
-COMMAND = graph.SERVO_JF.name
+MEASURED = contract.MEASURED_JS.name
+COMMAND = contract.SERVO_JF.name
 PLANT = load_plant_params(default_plant_file())
 STEPS = 30
 

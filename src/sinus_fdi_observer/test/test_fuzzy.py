@@ -25,6 +25,8 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import skfuzzy
+from skfuzzy import control as ctrl
+
 from sinus_fdi_observer.fuzzy import (
     TABLE3,
     TABLE3_LABELS,
@@ -36,7 +38,6 @@ from sinus_fdi_observer.fuzzy import (
     table3_system,
     table4_system,
 )
-from skfuzzy import control as ctrl
 
 ANTECEDENT_SAMPLES = 401
 ALIGNED_TOL = 1e-9  # of the output range

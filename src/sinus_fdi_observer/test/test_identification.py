@@ -10,6 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import signal
+
+from sinus_fdi_observer import identification as idn
+from sinus_fdi_observer import identify as cmd
 from sinus_fdi_observer.model import (
     ArxParams,
     LaguerreParams,
@@ -17,9 +20,6 @@ from sinus_fdi_observer.model import (
     laguerre_state_matrices,
     load_model,
 )
-
-from sinus_fdi_observer import identification as idn
-from sinus_fdi_observer import identify as cmd
 
 N = 4
 
@@ -372,10 +372,9 @@ def write_bag(
     path: Path, seg: idn.Segment, topics: tuple[str, ...] = (cmd.MEASURED_JS, cmd.SERVO_JF)
 ) -> None:
     from sinus_bringup.bag_io import BagWriter
+    from sinus_common import contract
 
-    from sinus_robot_sim import graph
-
-    qos = graph.MEASURED_JS.qos
+    qos = contract.MEASURED_JS.qos
     with BagWriter(path) as writer:
         for topic in topics:
             writer.add_topic(topic, "sensor_msgs/msg/JointState", [qos])

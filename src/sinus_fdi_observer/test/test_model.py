@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+
 from sinus_fdi_observer.model import (
     MODEL_KINDS,
     ArxParams,

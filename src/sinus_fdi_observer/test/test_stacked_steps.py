@@ -10,12 +10,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
+
 from sinus_fdi_observer.diagnosis import SlidingThreshold, ThresholdBank, ThresholdShape
 from sinus_fdi_observer.model import load_model
 from sinus_fdi_observer.pipeline import build_core
 from sinus_fdi_observer.settings import default_settings_path
 from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.plant_node import default_plant_file
+from sinus_robot_sim.slave import default_plant_file
 
 STEPS = 400
 DT_NS = 2_000_000

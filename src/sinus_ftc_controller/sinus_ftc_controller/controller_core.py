@@ -29,9 +29,8 @@ from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.dynamics import PlantParams
-from sinus_robot_sim.joints import N_JOINTS
 
+from sinus_common.joints import N_JOINTS
 from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
 from sinus_ftc_controller.oflc import (
     DEFAULT_CHANGE_FULL_SCALE,
@@ -44,6 +43,7 @@ from sinus_ftc_controller.oflc import (
     AdaptiveFuzzyOflc,
     ObserverBasedFlc,
 )
+from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
 ControlLaw = FeedbackLinearizationController | ObserverBasedFlc | AdaptiveFuzzyOflc

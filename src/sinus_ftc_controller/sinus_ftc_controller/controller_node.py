@@ -74,19 +74,19 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.conversions import (
+
+from sinus_common import contract
+from sinus_common.conversions import (
     MessageError,
     diagnostic_status,
     joint_state,
     stamp_ns,
     time_msg,
 )
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.input_checks import InputGate, estimate_range, input_range
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.plant_node import default_plant_file
-from sinus_robot_sim.safety import (
+from sinus_common.gates import InputGate
+from sinus_common.joints import JOINT_NAMES, N_JOINTS, ConfigError
+from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.safety import (
     ERROR,
     OK,
     STALE,
@@ -98,8 +98,6 @@ from sinus_robot_sim.safety import (
     status_of_gates,
     status_of_watchdog,
 )
-from sinus_robot_sim.slave import step_period_ns
-
 from sinus_ftc_controller.controller_core import (
     CONTROLLERS,
     DEFAULT_DITHER_HOLD_STEPS,
@@ -120,7 +118,9 @@ from sinus_ftc_controller.oflc import (
     DEFAULT_KP,
     AdaptiveFuzzyOflc,
 )
-from sinus_robot_sim import graph
+from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.ranges import estimate_range, input_range
+from sinus_robot_sim.slave import default_plant_file, step_period_ns
 
 STALE_MESSAGE = "observer estimates stale: FLC on the measurement"
 
@@ -388,8 +388,8 @@ class ControllerNode(GraphNode):
         self.state_watch = Watchdog("states", state_timeout_periods * self.period_ns)
         self.intruders = IntruderMonitor(
             {
-                topic: graph.EXPECTED_PUBLISHERS[topic]
-                for topic in (graph.MASTER_SETPOINT_JS.name, graph.SLAVE_SETPOINT_JS.name)
+                topic: contract.EXPECTED_PUBLISHERS[topic]
+                for topic in (contract.MASTER_SETPOINT_JS.name, contract.SLAVE_SETPOINT_JS.name)
             },
             adopt_after_ns=adopt_after_ns,
             clear_after_ns=clear_after_ns,
@@ -409,26 +409,26 @@ class ControllerNode(GraphNode):
             )
         )
         self.gate_state = InputGate(
-            graph.MEASURED_JS.name,
+            contract.MEASURED_JS.name,
             ("position", "velocity"),
             physical,
             clock_tolerance_ns=tolerance_ns,
         )
         self.gate_setpoint = SetpointGate(
-            graph.SLAVE_SETPOINT_JS.name,
+            contract.SLAVE_SETPOINT_JS.name,
             ("position", "velocity"),
             physical,
             clock_tolerance_ns=tolerance_ns,
         )
         estimates = estimate_range(nominal)
         self.gate_actuator = InputGate(
-            graph.FDI_STATE_ESTIMATE.name,
+            contract.FDI_STATE_ESTIMATE.name,
             ("effort",),
             estimates,
             clock_tolerance_ns=tolerance_ns,
         )
         self.gate_encoder = InputGate(
-            graph.FDI_SENSOR_FAULT_ESTIMATE.name,
+            contract.FDI_SENSOR_FAULT_ESTIMATE.name,
             ("position",),
             estimates,
             clock_tolerance_ns=tolerance_ns,
@@ -490,40 +490,40 @@ class ControllerNode(GraphNode):
         self.lockstep_state_stale = False
         self.state_stale_episodes = 0
 
-        self.pub_command = self.counted_publisher(graph.SERVO_JF, JointState)
-        self.pub_gains = self.counted_publisher(graph.FTC_GAINS, JointState)
-        self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
+        self.pub_command = self.counted_publisher(contract.SERVO_JF, JointState)
+        self.pub_gains = self.counted_publisher(contract.FTC_GAINS, JointState)
+        self.pub_diag = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
         self.create_subscription(
-            JointState, graph.MEASURED_JS.name, self.on_state, graph.MEASURED_JS.qos
+            JointState, contract.MEASURED_JS.name, self.on_state, contract.MEASURED_JS.qos
         )
         self.create_subscription(
             JointState,
-            graph.SLAVE_SETPOINT_JS.name,
+            contract.SLAVE_SETPOINT_JS.name,
             lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
-            graph.SLAVE_SETPOINT_JS.qos,
+            contract.SLAVE_SETPOINT_JS.qos,
         )
         # The master's stream, as it reaches the bridge: only who sends it matters here.
         self.create_subscription(
             JointState,
-            graph.MASTER_SETPOINT_JS.name,
+            contract.MASTER_SETPOINT_JS.name,
             lambda _raw, info: self.on_watched(
-                graph.MASTER_SETPOINT_JS.name, sequence_number(info)
+                contract.MASTER_SETPOINT_JS.name, sequence_number(info)
             ),
-            graph.MASTER_SETPOINT_JS.qos,
+            contract.MASTER_SETPOINT_JS.qos,
             raw=True,
         )
         if self.uses_estimates:
             self.create_subscription(
                 JointState,
-                graph.FDI_STATE_ESTIMATE.name,
+                contract.FDI_STATE_ESTIMATE.name,
                 self.on_state_estimate,
-                graph.FDI_STATE_ESTIMATE.qos,
+                contract.FDI_STATE_ESTIMATE.qos,
             )
             self.create_subscription(
                 JointState,
-                graph.FDI_SENSOR_FAULT_ESTIMATE.name,
+                contract.FDI_SENSOR_FAULT_ESTIMATE.name,
                 self.on_sensor_fault_estimate,
-                graph.FDI_SENSOR_FAULT_ESTIMATE.qos,
+                contract.FDI_SENSOR_FAULT_ESTIMATE.qos,
             )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.is_lockstep:
@@ -552,7 +552,7 @@ class ControllerNode(GraphNode):
         try:
             t, channels = self.gate_state.accept(msg, self.now_ns())
         except MessageError as exc:
-            self.drop(graph.MEASURED_JS.name, exc)
+            self.drop(contract.MEASURED_JS.name, exc)
             return
         q, qd = channels["position"], channels["velocity"]
         self.last_state = (t, q, qd)
@@ -577,7 +577,7 @@ class ControllerNode(GraphNode):
 
     def on_setpoint(self, msg: JointState, seq: int | None = None) -> None:
         """A message on /slave/setpoint_js with its publication sequence number."""
-        topic = graph.SLAVE_SETPOINT_JS.name
+        topic = contract.SLAVE_SETPOINT_JS.name
         if not self.on_watched(topic, seq):
             return  # an intruder's: never used, nor checked against the gate's order
         if not self.is_lockstep:
@@ -998,7 +998,7 @@ class ControllerNode(GraphNode):
                 "controller",
                 WARN if self.link.faulty(now) else OK,
                 self.link.message(now),
-                {**self.link.values(), "topic": graph.SLAVE_SETPOINT_JS.name},
+                {**self.link.values(), "topic": contract.SLAVE_SETPOINT_JS.name},
             )
         )
         level, message, values = status_of_gates(self.gates)
@@ -1024,7 +1024,7 @@ class ControllerNode(GraphNode):
             message += f" (back from a hold over {self.hold.recover_ns * 1e-9:g} s)"
         values.update(
             {
-                "topic": graph.SLAVE_SETPOINT_JS.name,
+                "topic": contract.SLAVE_SETPOINT_JS.name,
                 "reference": phase,
                 "holding_for": ", ".join(self.hold_causes()),
                 "holds": self.hold.holds,
@@ -1054,7 +1054,7 @@ class ControllerNode(GraphNode):
             if self.state_watch.tripped:
                 message += ": holding the last measured position"
             values["hold_commands"] = self.hold_commands
-        values["topic"] = graph.MEASURED_JS.name
+        values["topic"] = contract.MEASURED_JS.name
         return diagnostic_status(
             "controller: state", "controller", self.state_level(), message, values
         )

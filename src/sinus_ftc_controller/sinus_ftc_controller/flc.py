@@ -18,8 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from sinus_common.joints import N_JOINTS
 from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
-from sinus_robot_sim.joints import N_JOINTS
 
 
 def _vector_solver() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:

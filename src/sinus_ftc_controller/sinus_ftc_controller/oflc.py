@@ -96,6 +96,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from sinus_common.joints import N_JOINTS
 from sinus_fdi_observer.fuzzy import (
     TABLE4_CHANGE_UNIVERSE,
     TABLE4_ERROR_UNIVERSE,
@@ -103,10 +105,8 @@ from sinus_fdi_observer.fuzzy import (
     MamdaniSystem,
     table4_system,
 )
-from sinus_robot_sim.dynamics import PlantParams
-from sinus_robot_sim.joints import N_JOINTS
-
 from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
+from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = NDArray[np.float64]
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
+
 from sinus_ftc_controller.controller_core import ControllerCore, build_law
 from sinus_ftc_controller.flc import FeedbackLinearizationController
 from sinus_ftc_controller.oflc import AdaptiveFuzzyOflc, ObserverBasedFlc, default_flc_config

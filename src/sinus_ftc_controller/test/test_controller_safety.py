@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+
 from sinus_ftc_controller.controller_core import (
     ControllerCore,
     HoldReference,
@@ -216,6 +217,7 @@ class Captured:
 
     def __init__(self, context: Any, **params: Any) -> None:
         from rclpy.parameter import Parameter
+
         from sinus_ftc_controller.controller_node import ControllerNode
 
         params.setdefault("use_sim_time", True)
@@ -245,17 +247,17 @@ class Captured:
         self.node.destroy_node()
 
     def state(self, t: int, q: np.ndarray = HOME, qd: np.ndarray = ZERO) -> None:
-        from sinus_robot_sim.conversions import joint_state
+        from sinus_common.conversions import joint_state
 
         self.node.on_state(joint_state(t, q, qd, ZERO))
 
     def setpoint(self, t: int, q_d: np.ndarray = Q_D, qd_d: np.ndarray = QD_D) -> None:
-        from sinus_robot_sim.conversions import joint_state
+        from sinus_common.conversions import joint_state
 
         self.node.on_setpoint(joint_state(t, q_d, qd_d))
 
     def empty(self, t: int) -> None:
-        from sinus_robot_sim.conversions import joint_state
+        from sinus_common.conversions import joint_state
 
         self.node.on_setpoint(joint_state(t))  # names only: nothing delivered
 
@@ -333,7 +335,7 @@ def test_bad_setpoints_with_the_same_or_a_later_stamp_do_not_block_the_real_one(
     nan[0] = math.nan
     cap.setpoint(0, nan)
     cap.setpoint(5 * DT_NS, nan)  # a bad one from the future: dropped, gate unmoved
-    from sinus_robot_sim.conversions import joint_state
+    from sinus_common.conversions import joint_state
 
     cap.node.on_setpoint(joint_state(0, Q_D[:3], QD_D[:3], names=["translation", "x", "y"]))
     assert cap.commands == []
@@ -498,7 +500,7 @@ def test_intruder_is_reported_with_its_name_and_the_controller_holds(context: An
 def test_an_intruders_setpoints_are_refused_from_the_first_one(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
     """Told apart by publication sequence numbers, before the graph could name it: its
     setpoint never becomes a reference, and the controller holds while it publishes."""
-    from sinus_robot_sim.conversions import joint_state
+    from sinus_common.conversions import joint_state
 
     cap = Captured(context)
     ref = twin(nominal)
@@ -688,9 +690,8 @@ def test_node_with_nothing_wrong_computes_what_the_batch_engine_does(context: An
     """The gates, watchdogs and hold leave a healthy lock-step run's commands bit for bit
     what the batch engine computes (which test_batch_matches_ros holds to the graph)."""
     batch = pytest.importorskip("sinus_bringup.batch")
-    from sinus_robot_sim.conversions import joint_state
-
     from sinus_bringup import scenario_files
+    from sinus_common.conversions import joint_state
 
     sc = scenario_files.load("actuator_sensor")
     result = batch.run(sc, controller="adaptive", seed=7, duration_s=0.3)

@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+
 from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
 from sinus_robot_sim.dynamics import (
     SlavePlant,

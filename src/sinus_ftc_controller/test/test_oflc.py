@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+
 from sinus_fdi_observer.fuzzy import table4_system
 from sinus_ftc_controller.flc import FeedbackLinearizationController
 from sinus_ftc_controller.oflc import (
@@ -387,6 +388,7 @@ class Captured:
 
     def __init__(self, context: Any, **params: Any) -> None:
         from rclpy.parameter import Parameter
+
         from sinus_ftc_controller.controller_node import ControllerNode
 
         params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
@@ -406,17 +408,17 @@ class Captured:
         self.node.wall_clock = lambda: self.now
 
     def state(self, k: int, q: np.ndarray = HOME, qd: np.ndarray = ZERO) -> None:
-        from sinus_robot_sim.conversions import joint_state
+        from sinus_common.conversions import joint_state
 
         self.node.on_state(joint_state(k * DT_NS, q, qd, ZERO))
 
     def setpoint(self, k: int, q_d: np.ndarray = HOME) -> None:
-        from sinus_robot_sim.conversions import joint_state
+        from sinus_common.conversions import joint_state
 
         self.node.on_setpoint(joint_state(k * DT_NS, q_d, ZERO))
 
     def estimates(self, k: int, f_hat: np.ndarray, s_hat: np.ndarray) -> None:
-        from sinus_robot_sim.conversions import joint_state
+        from sinus_common.conversions import joint_state
 
         self.node.on_state_estimate(joint_state(k * DT_NS, HOME, ZERO, f_hat))
         self.node.on_sensor_fault_estimate(joint_state(k * DT_NS, s_hat, None, ZERO))
@@ -585,7 +587,7 @@ def test_node_real_time_uses_the_latest_estimates_while_fresh(context: Any, nomi
     [({"controller": "pid"}, "controller"), ({"fuzzy_inputs": "odd"}, "fuzzy_inputs")],
 )
 def test_node_rejects_bad_parameters(context: Any, params: dict[str, Any], match: str) -> None:
-    from sinus_robot_sim.node_support import StartupError
+    from sinus_common.node import StartupError
 
     with pytest.raises(StartupError, match=match):
         Captured(context, **params)

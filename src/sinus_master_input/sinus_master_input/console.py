@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.joints import JointLimits
 
+from sinus_common.joints import JointLimits
 from sinus_master_input.teleop import TeleopConfig, TeleopProcessor
 from sinus_master_input.trajectories import Trajectory, make_trajectory
 

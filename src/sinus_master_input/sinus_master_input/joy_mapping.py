@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
 FloatArray = npt.NDArray[np.float64]
@@ -185,7 +185,7 @@ class JoyInputError(ValueError):
 class JoyGate:
     """The checks of the /joy subscription; `accept` returns the usable axes and buttons.
 
-    Counts like `sinus_robot_sim.input_checks.InputGate` (`accepted`, `rejected` by
+    Counts like `sinus_common.gates.InputGate` (`accepted`, `rejected` by
     reason, `dropped`, `last_error`), so `safety.status_of_gates` reports it the same way.
     No clock check: a joystick driver stamps with the wall clock, whatever clock the
     master runs on (lock-step: the plant's /clock).

@@ -20,19 +20,19 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Joy
-from sinus_robot_sim.conversions import (
+from std_srvs.srv import Trigger
+
+from sinus_common import contract
+from sinus_common.conversions import (
     diagnostic_status,
     joint_state,
     pose_stamped,
     stamp_ns,
     time_msg,
 )
-from sinus_robot_sim.joints import JOINT_NAMES
-from sinus_robot_sim.kinematics import tip_pose
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.safety import status_of_gates
-from std_srvs.srv import Trigger
-
+from sinus_common.joints import JOINT_NAMES
+from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.safety import status_of_gates
 from sinus_master_input.console import (
     DEFAULT_MOTION_SCALE,
     DEFAULT_VELOCITY_LIMIT,
@@ -42,7 +42,7 @@ from sinus_master_input.console import (
 )
 from sinus_master_input.joy_mapping import JoyGate, JoyInputError, JoyIntegrator, JoyMapping
 from sinus_master_input.teleop import TeleopState
-from sinus_robot_sim import graph
+from sinus_robot_sim.kinematics import tip_pose
 
 INPUTS = ("script", "joy")
 JOY_TOPIC = "/joy"
@@ -108,18 +108,18 @@ class MasterNode(GraphNode):
         self.prev_t: int | None = None
         self.last_state: TeleopState | None = None
 
-        self.pub_js = self.counted_publisher(graph.MASTER_SETPOINT_JS, JointState)
-        self.pub_cp = self.counted_publisher(graph.MASTER_SETPOINT_CP, PoseStamped)
-        self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
+        self.pub_js = self.counted_publisher(contract.MASTER_SETPOINT_JS, JointState)
+        self.pub_cp = self.counted_publisher(contract.MASTER_SETPOINT_CP, PoseStamped)
+        self.pub_diag = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
         if self.lockstep():
-            self.create_subscription(Clock, graph.CLOCK.name, self.on_clock, graph.CLOCK.qos)
+            self.create_subscription(Clock, contract.CLOCK.name, self.on_clock, contract.CLOCK.qos)
         else:
             # Real time: the console starts when the orchestration says the graph is up.
             self.t0_ns = 0
             self.timer = self.create_timer(
                 1.0 / float(self.rate_hz), self.on_timer, autostart=False
             )
-            self.create_service(Trigger, graph.MASTER_START_SERVICE, self.on_start)
+            self.create_service(Trigger, contract.MASTER_START_SERVICE, self.on_start)
 
     def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.t0_ns == 0:
@@ -161,7 +161,7 @@ class MasterNode(GraphNode):
         self.prev_t = t_ns
         out = self.teleop.step(master_q, clutch=clutch, operator_present=present)
         self.pub_js(joint_state(t_ns, out.q, out.qd))
-        self.pub_cp(pose_stamped(t_ns, tip_pose(out.q), graph.BASE_FRAME))
+        self.pub_cp(pose_stamped(t_ns, tip_pose(out.q), contract.BASE_FRAME))
         self.ticks += 1
         input_level = status_of_gates([self.joy_gate])[0]  # type: ignore[list-item]
         if (

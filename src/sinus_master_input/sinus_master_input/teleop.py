@@ -30,8 +30,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS
 
+from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
 FloatArray = npt.NDArray[np.float64]

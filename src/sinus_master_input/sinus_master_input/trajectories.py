@@ -21,7 +21,8 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
-from sinus_robot_sim.joints import DEFAULT_LOWER, DEFAULT_UPPER, JOINT_NAMES, N_JOINTS
+
+from sinus_common.joints import DEFAULT_LOWER, DEFAULT_UPPER, JOINT_NAMES, N_JOINTS
 
 FloatArray = npt.NDArray[np.float64]
 Sample = tuple[FloatArray, FloatArray, FloatArray]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from sinus_master_input.console import console_teleop, script_position, scripted_trajectory
 from sinus_master_input.trajectories import MultiSine, SinusAccess
 

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+
 from sinus_master_input.joy_mapping import JoyIntegrator, JoyMapping
 from sinus_master_input.teleop import TeleopConfig, TeleopProcessor, TeleopState
 

@@ -20,11 +20,11 @@ from hypothesis import strategies as st
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Joy
-from sinus_master_input.joy_mapping import JOY_REASONS, JoyGate, JoyInputError, JoyMapping
-from sinus_master_input.master_node import INPUT_STATUS, JOY_TOPIC, MasterNode
-from sinus_robot_sim.conversions import time_msg
 
 from sinus_bringup import processes
+from sinus_common.conversions import time_msg
+from sinus_master_input.joy_mapping import JOY_REASONS, JoyGate, JoyInputError, JoyMapping
+from sinus_master_input.master_node import INPUT_STATUS, JOY_TOPIC, MasterNode
 
 MAPPING = JoyMapping()  # reads axes 0, 1, 3, 4 and buttons 4 (clutch), 5 (deadman)
 N_AXES, N_BUTTONS = 8, 11  # an Xbox pad under the Linux joy driver

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+
 from sinus_master_input.trajectories import (
     HOME_POSE,
     JOINT_LOWER,

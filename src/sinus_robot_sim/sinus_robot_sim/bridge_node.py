@@ -43,12 +43,22 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
 
-from sinus_robot_sim import graph
-from sinus_robot_sim.conversions import (
+from sinus_common import contract
+from sinus_common.conversions import (
     NS_PER_S,
     MessageError,
     diagnostic_status,
     time_msg,
+)
+from sinus_common.gates import FloatArray, InputGate
+from sinus_common.joints import JOINT_NAMES, ConfigError
+from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.safety import (
+    SequenceGuard,
+    only_expected,
+    publisher_names,
+    sequence_number,
+    status_of_gates,
 )
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.faults import (
@@ -58,8 +68,6 @@ from sinus_robot_sim.faults import (
     JointTruth,
     load_scenario_faults,
 )
-from sinus_robot_sim.input_checks import FloatArray, InputGate, input_range
-from sinus_robot_sim.joints import JOINT_NAMES, ConfigError
 from sinus_robot_sim.link import (
     DelayQueue,
     LinkFault,
@@ -68,14 +76,7 @@ from sinus_robot_sim.link import (
     MasterLink,
     load_scenario_link,
 )
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
-from sinus_robot_sim.safety import (
-    SequenceGuard,
-    only_expected,
-    publisher_names,
-    sequence_number,
-    status_of_gates,
-)
+from sinus_robot_sim.ranges import input_range
 from sinus_robot_sim.slave import default_plant_path
 
 LINK_TRUTH_NAME = "fault truth: master link"
@@ -211,19 +212,22 @@ class BridgeNode(GraphNode):
         self.gates = {
             topic.name: InputGate(topic.name, channels, physical, clock_tolerance_ns=tolerance_ns)
             for topic, channels in (
-                (graph.SERVO_JF, ("effort",)),
-                (graph.PLANT_MEASURED_JS, ("position", "velocity", "effort")),
-                (graph.MASTER_SETPOINT_JS, ("position", "velocity")),
+                (contract.SERVO_JF, ("effort",)),
+                (contract.PLANT_MEASURED_JS, ("position", "velocity", "effort")),
+                (contract.MASTER_SETPOINT_JS, ("position", "velocity")),
             )
         }
         # Relay only the expected publisher's messages: an intruder's (told apart by their
         # publication sequence numbers) never reach the plant or the controller.
         self.publisher_query = publisher_names(self)
         self.steady_ns: Callable[[], int] = time.monotonic_ns  # replaceable in tests
-        self.withheld: dict[str, int] = {graph.SERVO_JF.name: 0, graph.MASTER_SETPOINT_JS.name: 0}
+        self.withheld: dict[str, int] = {
+            contract.SERVO_JF.name: 0,
+            contract.MASTER_SETPOINT_JS.name: 0,
+        }
         self.sender_guards = {
             topic: SequenceGuard(topic, adopt_after_ns, clear_after_ns)
-            for topic in (graph.SERVO_JF.name, graph.MASTER_SETPOINT_JS.name)
+            for topic in (contract.SERVO_JF.name, contract.MASTER_SETPOINT_JS.name)
         }
         self.injector = FaultInjector(faults, int(seed))
         self.link = MasterLink(link_faults, int(seed))
@@ -239,11 +243,11 @@ class BridgeNode(GraphNode):
         self.input_level: int | None = None
         self.input_status_ns: int | None = None
 
-        self.pub_command = self.counted_publisher(graph.PLANT_SERVO_JF, JointState)
-        self.pub_measured = self.counted_publisher(graph.MEASURED_JS, JointState)
-        self.pub_setpoint = self.counted_publisher(graph.SLAVE_SETPOINT_JS, JointState)
-        self.pub_truth = self.counted_publisher(graph.FAULT_TRUTH, DiagnosticArray)
-        self.pub_diagnostics = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
+        self.pub_command = self.counted_publisher(contract.PLANT_SERVO_JF, JointState)
+        self.pub_measured = self.counted_publisher(contract.MEASURED_JS, JointState)
+        self.pub_setpoint = self.counted_publisher(contract.SLAVE_SETPOINT_JS, JointState)
+        self.pub_truth = self.counted_publisher(contract.FAULT_TRUTH, DiagnosticArray)
+        self.pub_diagnostics = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
         self.link_timer = None
         if link_faults and not self.lockstep():
             self.link_timer = self.create_timer(
@@ -251,21 +255,21 @@ class BridgeNode(GraphNode):
             )
         self.create_subscription(
             JointState,
-            graph.SERVO_JF.name,
+            contract.SERVO_JF.name,
             lambda msg, info: self.on_command(msg, sequence_number(info)),
-            graph.SERVO_JF.qos,
+            contract.SERVO_JF.qos,
         )
         self.create_subscription(
             JointState,
-            graph.PLANT_MEASURED_JS.name,
+            contract.PLANT_MEASURED_JS.name,
             self.on_measured,
-            graph.PLANT_MEASURED_JS.qos,
+            contract.PLANT_MEASURED_JS.qos,
         )
         self.create_subscription(
             JointState,
-            graph.MASTER_SETPOINT_JS.name,
+            contract.MASTER_SETPOINT_JS.name,
             lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
-            graph.MASTER_SETPOINT_JS.qos,
+            contract.MASTER_SETPOINT_JS.qos,
         )
         summary = ", ".join(f"{f.kind} on {f.joint} at {f.onset_s:g} s" for f in faults)
         link_summary = ", ".join(
@@ -284,7 +288,7 @@ class BridgeNode(GraphNode):
     # --- the three streams ----------------------------------------------------------------
 
     def on_command(self, msg: JointState, seq: int | None = None) -> None:
-        topic = graph.SERVO_JF.name
+        topic = contract.SERVO_JF.name
         if not self.expected_sender(topic, seq):
             return
         accepted = self.accept(topic, msg)
@@ -303,7 +307,7 @@ class BridgeNode(GraphNode):
         self.update_input_status(t_ns)
 
     def on_measured(self, msg: JointState) -> None:
-        topic = graph.PLANT_MEASURED_JS.name
+        topic = contract.PLANT_MEASURED_JS.name
         accepted = self.accept(topic, msg)
         if accepted is None:
             return
@@ -322,7 +326,7 @@ class BridgeNode(GraphNode):
             self.update_input_status(t_ns)
 
     def on_setpoint(self, msg: JointState, seq: int | None = None) -> None:
-        topic = graph.MASTER_SETPOINT_JS.name
+        topic = contract.MASTER_SETPOINT_JS.name
         if not self.expected_sender(topic, seq):
             return
         accepted = self.accept(topic, msg)
@@ -375,7 +379,7 @@ class BridgeNode(GraphNode):
         can count as many messages as a lock-step publisher, and where the two numberings
         meet no message can be told apart by its number."""
         guard = self.sender_guards[topic]
-        expected = graph.EXPECTED_PUBLISHERS[topic]
+        expected = contract.EXPECTED_PUBLISHERS[topic]
         now = self.steady_ns()
         accepted = guard.accept(
             seq, now, lambda: only_expected(self.publisher_query, topic, expected)

@@ -60,8 +60,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from sinus_robot_sim.joints import N_JOINTS, ConfigError, JointLimits
-from sinus_robot_sim.yaml_errors import describe
+from sinus_common.joints import N_JOINTS, ConfigError, JointLimits
+from sinus_common.yaml_errors import describe
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -65,8 +65,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from sinus_robot_sim.joints import JOINT_NAMES, N_JOINTS, ConfigError
-from sinus_robot_sim.yaml_errors import describe
+from sinus_common.joints import JOINT_NAMES, N_JOINTS, ConfigError
+from sinus_common.yaml_errors import describe
 
 FloatArray = npt.NDArray[np.float64]
 

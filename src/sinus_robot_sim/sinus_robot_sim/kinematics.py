@@ -66,7 +66,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from sinus_robot_sim.joints import N_JOINTS
+from sinus_common.joints import N_JOINTS
 
 FloatArray = npt.NDArray[np.float64]
 

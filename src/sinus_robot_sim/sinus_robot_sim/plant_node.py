@@ -62,8 +62,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from sinus_robot_sim import graph, safety
-from sinus_robot_sim.conversions import (
+from sinus_common import contract, safety
+from sinus_common.conversions import (
     MessageError,
     backbone_markers,
     diagnostic_status,
@@ -72,29 +72,25 @@ from sinus_robot_sim.conversions import (
     stamp_ns,
     time_msg,
 )
+from sinus_common.gates import InputGate, counts
+from sinus_common.joints import N_JOINTS, ConfigError
+from sinus_common.node import GraphNode, StartupError, run
 from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.input_checks import InputGate, counts, input_range
-from sinus_robot_sim.joints import N_JOINTS, ConfigError
 from sinus_robot_sim.kinematics import joint_frames, tip_pose
-from sinus_robot_sim.node_support import GraphNode, StartupError, run
+from sinus_robot_sim.ranges import input_range
 from sinus_robot_sim.slave import (
     DEFAULT_ENCODER_NOISE_STD,
     DEFAULT_INITIAL_POSITION,
     DEFAULT_PERTURBATION,
     DEFAULT_SUBSTEPS,
     DEFAULT_TORQUE_NOISE_STD,
-    default_plant_path,
+    default_plant_file,
     seeded_slave,
     step_period_ns,
 )
 
-
-def default_plant_file() -> str:
-    return str(default_plant_path())
-
-
 #: The command streams that reach the plant and who alone may publish on them.
-WATCHED_TOPICS = (graph.PLANT_SERVO_JF.name, graph.SERVO_JF.name)
+WATCHED_TOPICS = (contract.PLANT_SERVO_JF.name, contract.SERVO_JF.name)
 COMMANDS_STATUS = "plant: commands"
 INPUT_STATUS = "plant: input"
 
@@ -239,14 +235,14 @@ class PlantNode(GraphNode):
         self.clock_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
         self.publisher_query: safety.PublisherQuery = safety.publisher_names(self)
         self.gate = InputGate(
-            graph.PLANT_SERVO_JF.name,
+            contract.PLANT_SERVO_JF.name,
             ("effort",),
             input_range(nominal),
         )
         timeout_s = self.lockstep_wait_s if self.lockstep() else self.command_timeout_s
         self.watchdog = safety.Watchdog("commands", round(timeout_s * 1e9))
         self.intruders = safety.IntruderMonitor(
-            {topic: graph.EXPECTED_PUBLISHERS[topic] for topic in WATCHED_TOPICS},
+            {topic: contract.EXPECTED_PUBLISHERS[topic] for topic in WATCHED_TOPICS},
             adopt_after_ns=adopt_after_ns,
             clear_after_ns=clear_after_ns,
             epoch=lambda: self.intruder_clock(),
@@ -258,30 +254,32 @@ class PlantNode(GraphNode):
         self.next_diagnostics_ns = 0
         self.last_diagnostics_key: tuple[object, ...] | None = None
 
-        self.pub_js = self.counted_publisher(graph.PLANT_MEASURED_JS, JointState)
-        self.pub_cp = self.counted_publisher(graph.PLANT_MEASURED_CP, PoseStamped)
-        self.pub_backbone = self.counted_publisher(graph.PLANT_BACKBONE, MarkerArray)
-        self.pub_diag = self.counted_publisher(graph.DIAGNOSTICS, DiagnosticArray)
+        self.pub_js = self.counted_publisher(contract.PLANT_MEASURED_JS, JointState)
+        self.pub_cp = self.counted_publisher(contract.PLANT_MEASURED_CP, PoseStamped)
+        self.pub_backbone = self.counted_publisher(contract.PLANT_BACKBONE, MarkerArray)
+        self.pub_diag = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
         self.create_subscription(
             JointState,
-            graph.PLANT_SERVO_JF.name,
+            contract.PLANT_SERVO_JF.name,
             lambda msg, info: self.on_command(msg, safety.sequence_number(info)),
-            graph.PLANT_SERVO_JF.qos,
+            contract.PLANT_SERVO_JF.qos,
         )
         # The controller's stream, as it reaches the bridge: only who sends it matters here.
         self.create_subscription(
             JointState,
-            graph.SERVO_JF.name,
-            lambda _raw, info: self.on_watched(graph.SERVO_JF.name, safety.sequence_number(info)),
-            graph.SERVO_JF.qos,
+            contract.SERVO_JF.name,
+            lambda _raw, info: self.on_watched(
+                contract.SERVO_JF.name, safety.sequence_number(info)
+            ),
+            contract.SERVO_JF.qos,
             raw=True,
         )
-        self.create_service(Trigger, graph.PLANT_START_SERVICE, self.on_start)
+        self.create_service(Trigger, contract.PLANT_START_SERVICE, self.on_start)
         # Wall-clock timers: /clock stands still while the plant waits for a command.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(float(intruder_poll_s), self.poll_intruders, clock=steady)
         if self.lockstep():
-            self.pub_clock = self.counted_publisher(graph.CLOCK, Clock)
+            self.pub_clock = self.counted_publisher(contract.CLOCK, Clock)
             self.create_timer(
                 min(0.05, max(0.001, self.lockstep_wait_s / 10.0)),
                 self.check_commands,
@@ -331,7 +329,7 @@ class PlantNode(GraphNode):
 
     def on_command(self, msg: JointState, seq: int | None = None) -> None:
         """A message on /slave/plant/servo_jf with its publication sequence number."""
-        topic = graph.PLANT_SERVO_JF.name
+        topic = contract.PLANT_SERVO_JF.name
         if not self.on_watched(topic, seq):
             return  # an intruder's: never applied, nor checked against the gate's order
         lockstep = self.lockstep()
@@ -502,9 +500,9 @@ class PlantNode(GraphNode):
         q, qd = self.plant.q, self.plant.qd
         q_meas, qd_meas, torque_meas = self.noise.measure(q, qd, self.tau)
         self.pub_js(joint_state(t, q_meas, qd_meas, torque_meas))
-        self.pub_cp(pose_stamped(t, tip_pose(q), graph.BASE_FRAME))
+        self.pub_cp(pose_stamped(t, tip_pose(q), contract.BASE_FRAME))
         if self.step_index % self.backbone_every == 0:
-            self.pub_backbone(backbone_markers(t, joint_frames(q), graph.BASE_FRAME))
+            self.pub_backbone(backbone_markers(t, joint_frames(q), contract.BASE_FRAME))
 
     def commands_level(self) -> int:
         if self.intruded:

@@ -39,6 +39,11 @@ def default_plant_path() -> Path:
     return Path(__file__).resolve().parent.parent / "config" / "plant.yaml"
 
 
+def default_plant_file() -> str:
+    """`default_plant_path` as the string a node parameter holds."""
+    return str(default_plant_path())
+
+
 def step_period_ns(rate_hz: float) -> int:
     """The lock-step period [integer ns] at `rate_hz`: step k is stamped k times this."""
     return round(1e9 / float(rate_hz))

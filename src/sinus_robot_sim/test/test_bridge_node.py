@@ -21,12 +21,12 @@ from numpy.testing import assert_allclose, assert_array_equal
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.bridge_node import BridgeNode
-from sinus_robot_sim.conversions import joint_state, stamp_ns
-from sinus_robot_sim.joints import JOINT_NAMES
 
 from sinus_bringup import processes
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.joints import JOINT_NAMES
+from sinus_robot_sim.bridge_node import BridgeNode
 
 CATALOGUE = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 DT_NS = 2_000_000  # 500 Hz lock-step stamps
@@ -222,8 +222,8 @@ def test_malformed_messages_are_dropped_and_counted(context: Any) -> None:
     nan = joint_state(0, Q, V, TAU * np.nan)
     bridge.node.on_measured(nan)
     assert bridge.commands == [] and bridge.measured == [] and bridge.truth == []
-    assert bridge.node.dropped[graph.SERVO_JF.name] == 1
-    assert bridge.node.dropped[graph.PLANT_MEASURED_JS.name] == 2
+    assert bridge.node.dropped[contract.SERVO_JF.name] == 1
+    assert bridge.node.dropped[contract.PLANT_MEASURED_JS.name] == 2
     bridge.node.destroy_node()
 
 
@@ -262,17 +262,17 @@ def test_spun_bridge_relays_over_dds_with_faults_and_truth(context: Any, tmp_pat
     peer = rclpy.create_node("bridge_test_peer", context=context)
     got: dict[str, list[Any]] = {"cmd": [], "js": [], "truth": []}
     peer.create_subscription(
-        JointState, graph.PLANT_SERVO_JF.name, got["cmd"].append, graph.PLANT_SERVO_JF.qos
+        JointState, contract.PLANT_SERVO_JF.name, got["cmd"].append, contract.PLANT_SERVO_JF.qos
     )
     peer.create_subscription(
-        JointState, graph.MEASURED_JS.name, got["js"].append, graph.MEASURED_JS.qos
+        JointState, contract.MEASURED_JS.name, got["js"].append, contract.MEASURED_JS.qos
     )
     peer.create_subscription(
-        DiagnosticArray, graph.FAULT_TRUTH.name, got["truth"].append, graph.FAULT_TRUTH.qos
+        DiagnosticArray, contract.FAULT_TRUTH.name, got["truth"].append, contract.FAULT_TRUTH.qos
     )
-    pub_cmd = peer.create_publisher(JointState, graph.SERVO_JF.name, graph.SERVO_JF.qos)
+    pub_cmd = peer.create_publisher(JointState, contract.SERVO_JF.name, contract.SERVO_JF.qos)
     pub_js = peer.create_publisher(
-        JointState, graph.PLANT_MEASURED_JS.name, graph.PLANT_MEASURED_JS.qos
+        JointState, contract.PLANT_MEASURED_JS.name, contract.PLANT_MEASURED_JS.qos
     )
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(bridge)
@@ -290,8 +290,8 @@ def test_spun_bridge_relays_over_dds_with_faults_and_truth(context: Any, tmp_pat
     assert_array_equal(got["js"][-1].position, Q)
     levels = [truth_table(a)["gripper"][0] for a in got["truth"]]
     assert levels == [DiagnosticStatus.OK[0], DiagnosticStatus.ERROR[0]]
-    assert bridge.published[graph.FAULT_TRUTH.name] == 2
-    assert bridge.published[graph.PLANT_SERVO_JF.name] == 3
+    assert bridge.published[contract.FAULT_TRUTH.name] == 2
+    assert bridge.published[contract.PLANT_SERVO_JF.name] == 3
     executor.shutdown()
     peer.destroy_node()
     bridge.destroy_node()

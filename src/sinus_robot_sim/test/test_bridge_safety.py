@@ -20,12 +20,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.bridge_node import BridgeNode
-from sinus_robot_sim.conversions import joint_state, stamp_ns
-from sinus_robot_sim.joints import JOINT_NAMES
 
 from sinus_bringup import fdi_score, processes
-from sinus_robot_sim import graph
+from sinus_common import contract
+from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.joints import JOINT_NAMES
+from sinus_robot_sim.bridge_node import BridgeNode
 
 DT = 2_000_000  # 500 Hz lock-step stamps [ns]
 S = 1_000_000_000
@@ -238,7 +238,7 @@ def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(context:
     bad = joint_state(t, effort=np.array([np.nan, 0.0, 0.0, 0.0]))
     bridge.node.on_command(bad)
     assert len(bridge.commands) == 1  # not relayed
-    assert bridge.node.dropped[graph.SERVO_JF.name] == 1
+    assert bridge.node.dropped[contract.SERVO_JF.name] == 1
     # The good command of the same stamp is not out of order: lock-step goes on.
     bridge.node.on_command(joint_state(t, effort=U))
     assert len(bridge.commands) == 2
@@ -270,7 +270,7 @@ def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any
     bridge.node.on_setpoint(bridge.setpoint(DT), 7001)  # held back: an intruder is on
     bridge.node.on_command(joint_state(DT, effort=U), 6001)
     assert len(bridge.setpoints) == 1 and len(bridge.commands) == 1
-    assert bridge.node.withheld == {graph.SERVO_JF.name: 1, graph.MASTER_SETPOINT_JS.name: 1}
+    assert bridge.node.withheld == {contract.SERVO_JF.name: 1, contract.MASTER_SETPOINT_JS.name: 1}
     wall[0] += 600_000_000  # the intruders fell silent 0.6 s ago
     bridge.node.on_setpoint(bridge.setpoint(2 * DT), 7002)
     bridge.node.on_command(joint_state(2 * DT, effort=U), 6002)
@@ -283,27 +283,31 @@ def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any
     ("topic", "make", "reason"),
     [
         (
-            graph.SERVO_JF.name,
+            contract.SERVO_JF.name,
             lambda t: joint_state(t, effort=3.0 * TORQUE_LIMIT),
             "out_of_range",
         ),
         (
-            graph.PLANT_MEASURED_JS.name,
+            contract.PLANT_MEASURED_JS.name,
             lambda t: joint_state(t, Q, V, TAU, names=[*JOINT_NAMES[:3], "wrist"]),
             "malformed",
         ),
         (
-            graph.PLANT_MEASURED_JS.name,
+            contract.PLANT_MEASURED_JS.name,
             lambda t: joint_state(t, Q, V * 1e5, TAU),  # beyond what the drives can reach
             "out_of_range",
         ),
         (
-            graph.MASTER_SETPOINT_JS.name,
+            contract.MASTER_SETPOINT_JS.name,
             lambda t: joint_state(t, Q + np.array([0.0, 0.0, 20.0, 0.0]), V),
             "out_of_range",
         ),
-        (graph.MASTER_SETPOINT_JS.name, lambda t: joint_state(t, Q, None), "malformed"),
-        (graph.MASTER_SETPOINT_JS.name, lambda t: joint_state(t + 5 * S, Q, V), "stale_or_future"),
+        (contract.MASTER_SETPOINT_JS.name, lambda t: joint_state(t, Q, None), "malformed"),
+        (
+            contract.MASTER_SETPOINT_JS.name,
+            lambda t: joint_state(t + 5 * S, Q, V),
+            "stale_or_future",
+        ),
     ],
 )
 def test_bad_inputs_are_dropped_by_reason_and_not_relayed(
@@ -313,9 +317,9 @@ def test_bad_inputs_are_dropped_by_reason_and_not_relayed(
     bridge.cycle(0)
     before = (len(bridge.setpoints), len(bridge.commands), len(bridge.measured))
     callback = {
-        graph.SERVO_JF.name: bridge.node.on_command,
-        graph.PLANT_MEASURED_JS.name: bridge.node.on_measured,
-        graph.MASTER_SETPOINT_JS.name: bridge.node.on_setpoint,
+        contract.SERVO_JF.name: bridge.node.on_command,
+        contract.PLANT_MEASURED_JS.name: bridge.node.on_measured,
+        contract.MASTER_SETPOINT_JS.name: bridge.node.on_setpoint,
     }[topic]
     callback(make(DT))
     assert (len(bridge.setpoints), len(bridge.commands), len(bridge.measured)) == before
@@ -333,7 +337,7 @@ def test_a_bad_setpoint_does_not_stall_the_lockstep_relay(context: Any) -> None:
     good = bridge.setpoint(DT)
     bridge.node.on_setpoint(good)
     assert bridge.setpoints[-1] is good
-    assert bridge.node.dropped[graph.MASTER_SETPOINT_JS.name] == 1
+    assert bridge.node.dropped[contract.MASTER_SETPOINT_JS.name] == 1
     bridge.node.destroy_node()
 
 
@@ -352,7 +356,7 @@ def test_input_status_repeats_every_second_of_message_time_from_the_command(
 
 
 def test_a_bad_plant_file_stops_the_bridge(context: Any, tmp_path: Path) -> None:
-    from sinus_robot_sim.node_support import StartupError
+    from sinus_common.node import StartupError
 
     bad = tmp_path / "plant.yaml"
     bad.write_text("masses: [1, 2\n")
@@ -367,15 +371,18 @@ def test_spun_bridge_relays_the_master_link_over_dds(context: Any, tmp_path: Pat
     peer = rclpy.create_node("bridge_safety_peer", context=context)
     got: dict[str, list[Any]] = {"sp": [], "diag": []}
     peer.create_subscription(
-        JointState, graph.SLAVE_SETPOINT_JS.name, got["sp"].append, graph.SLAVE_SETPOINT_JS.qos
+        JointState,
+        contract.SLAVE_SETPOINT_JS.name,
+        got["sp"].append,
+        contract.SLAVE_SETPOINT_JS.qos,
     )
     peer.create_subscription(
-        DiagnosticArray, graph.DIAGNOSTICS.name, got["diag"].append, graph.DIAGNOSTICS.qos
+        DiagnosticArray, contract.DIAGNOSTICS.name, got["diag"].append, contract.DIAGNOSTICS.qos
     )
     pub_sp = peer.create_publisher(
-        JointState, graph.MASTER_SETPOINT_JS.name, graph.MASTER_SETPOINT_JS.qos
+        JointState, contract.MASTER_SETPOINT_JS.name, contract.MASTER_SETPOINT_JS.qos
     )
-    pub_cmd = peer.create_publisher(JointState, graph.SERVO_JF.name, graph.SERVO_JF.qos)
+    pub_cmd = peer.create_publisher(JointState, contract.SERVO_JF.name, contract.SERVO_JF.qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(bridge)
     executor.add_node(peer)
@@ -389,8 +396,8 @@ def test_spun_bridge_relays_the_master_link_over_dds(context: Any, tmp_path: Pat
     assert list(got["sp"][-1].position) == list(Q)
     assert got["diag"][0].status[0].name == "bridge: input"
     assert got["diag"][0].status[0].level[0] == WARN
-    assert bridge.published[graph.SLAVE_SETPOINT_JS.name] == 3
-    assert bridge.dropped[graph.SERVO_JF.name] == 1
+    assert bridge.published[contract.SLAVE_SETPOINT_JS.name] == 3
+    assert bridge.dropped[contract.SERVO_JF.name] == 1
     executor.shutdown()
     peer.destroy_node()
     bridge.destroy_node()

@@ -11,8 +11,8 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
+from sinus_common import joints
 from sinus_robot_sim import dynamics as dyn
-from sinus_robot_sim import joints
 
 ConfigError = joints.ConfigError
 JointLimits = joints.JointLimits

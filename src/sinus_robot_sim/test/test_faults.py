@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import yaml
 from numpy.testing import assert_allclose, assert_array_equal
+
+from sinus_common.joints import JOINT_NAMES, ConfigError
 from sinus_robot_sim.faults import (
     FAULT_CLASS,
     KINDS,
@@ -19,7 +21,6 @@ from sinus_robot_sim.faults import (
     load_scenario_faults,
     parse_faults,
 )
-from sinus_robot_sim.joints import JOINT_NAMES, ConfigError
 
 CATALOGUE = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 MAX_TORQUE = np.array([0.016, 0.008, 0.004, 0.004])  # config/plant.yaml

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from sinus_robot_sim.faults import FaultScenarioError
 from sinus_robot_sim.link import (
     DelayQueue,

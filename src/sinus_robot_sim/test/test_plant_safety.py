@@ -22,7 +22,11 @@ from numpy.testing import assert_array_equal
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.conversions import joint_state, stamp_ns
+from std_srvs.srv import Trigger
+
+from sinus_bringup import processes
+from sinus_common import contract
+from sinus_common.conversions import joint_state, stamp_ns
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.plant_node import (
     COMMANDS_STATUS,
@@ -30,10 +34,6 @@ from sinus_robot_sim.plant_node import (
     PlantNode,
 )
 from sinus_robot_sim.slave import default_plant_path, seeded_slave
-from std_srvs.srv import Trigger
-
-from sinus_bringup import processes
-from sinus_robot_sim import graph
 
 DT_NS = 2_000_000  # 500 Hz
 DT = DT_NS * 1e-9
@@ -43,8 +43,8 @@ TAU2 = np.array([-0.002, 0.0005, 0.001, -0.0003])
 NAN = np.array([0.0, math.nan, 0.0, 0.0])
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 HEALTHY = {
-    graph.PLANT_SERVO_JF.name: ["/bridge"],
-    graph.SERVO_JF.name: ["/controller"],
+    contract.PLANT_SERVO_JF.name: ["/bridge"],
+    contract.SERVO_JF.name: ["/controller"],
 }
 
 
@@ -194,7 +194,7 @@ def test_a_nan_command_for_another_step_is_dropped_and_not_applied(context: Any)
     cap.start()
     cap.command(1, NAN)  # not the step the plant waits on (0): no step at all
     assert cap.node.step_index == 0 and len(cap.states) == 1
-    assert cap.node.dropped[graph.PLANT_SERVO_JF.name] == 1
+    assert cap.node.dropped[contract.PLANT_SERVO_JF.name] == 1
     assert cap.node.gate.rejected["malformed"] == 1
     level, message, values = cap.status(INPUT_STATUS)  # published at once: level changed
     assert level == WARN and "non-finite" in message
@@ -266,7 +266,7 @@ def test_realtime_a_bad_command_never_reaches_the_plant(context: Any) -> None:
     twin.step(TAU)  # the last good command, not the NaN nor the future one
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert_array_equal(cap.node.plant.qd, twin.plant.qd)
-    assert cap.node.dropped[graph.PLANT_SERVO_JF.name] == 2
+    assert cap.node.dropped[contract.PLANT_SERVO_JF.name] == 2
     assert dict(cap.node.gate.rejected) == {"malformed": 1, "stale_or_future": 1}
     assert cap.status(INPUT_STATUS)[0] == WARN
     assert cap.status(COMMANDS_STATUS)[0] == OK
@@ -388,7 +388,7 @@ def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: A
     cap.start()
     cap.command(0, TAU)
     twin.step(TAU)
-    cap.graph[graph.SERVO_JF.name].append("/rogue")
+    cap.graph[contract.SERVO_JF.name].append("/rogue")
     cap.node.poll_intruders()
     level, message, values = cap.status(COMMANDS_STATUS)
     assert level == ERROR
@@ -407,7 +407,7 @@ def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: A
     cap.epoch += 0.2
     cap.node.poll_intruders()  # still there: first seen at the same time
     assert float(cap.node.commands_status(0)[2]["detected_wall_time"]) == first
-    cap.graph[graph.SERVO_JF.name].remove("/rogue")
+    cap.graph[contract.SERVO_JF.name].remove("/rogue")
     cap.node.poll_intruders()
     level, _, values = cap.status(COMMANDS_STATUS)
     assert level == OK and values["ever_seen"] == "/rogue"
@@ -441,14 +441,14 @@ def test_an_intruder_is_refused_from_its_first_message_before_the_graph_names_it
     detected = cap.epoch
     cap.epoch += 0.3
     cap.wall += 0.1
-    cap.graph[graph.PLANT_SERVO_JF.name].append("/rogue")
+    cap.graph[contract.PLANT_SERVO_JF.name].append("/rogue")
     cap.node.poll_intruders()
     level, message, values = cap.status(COMMANDS_STATUS)
     assert level == ERROR and "/slave/plant/servo_jf: /rogue (expected bridge)" in message
     assert float(values["detected_wall_time"]) == detected
     assert float(values["named_wall_time"]) == cap.epoch
     # It leaves the graph and its messages stop: clear intruder_clear_after_s after the last.
-    cap.graph[graph.PLANT_SERVO_JF.name].remove("/rogue")
+    cap.graph[contract.PLANT_SERVO_JF.name].remove("/rogue")
     cap.node.poll_intruders()
     assert cap.node.intruded  # its last message was 0.1 s ago
     cap.wall += 0.45
@@ -467,11 +467,11 @@ def test_a_second_controller_is_seen_on_its_stream_before_the_bridge(context: An
     cap = Captured(context)
     twin = Twin()
     cap.start()
-    cap.node.on_watched(graph.SERVO_JF.name, 500)
+    cap.node.on_watched(contract.SERVO_JF.name, 500)
     cap.command(0, TAU)
     twin.step(TAU)
     assert not cap.node.intruded
-    cap.node.on_watched(graph.SERVO_JF.name, 1)  # a second controller
+    cap.node.on_watched(contract.SERVO_JF.name, 1)  # a second controller
     assert cap.node.intruded
     assert "/slave/servo_jf: a second publisher" in cap.status(COMMANDS_STATUS)[1]
     cap.command(1, TAU)
@@ -484,14 +484,14 @@ def test_a_restarted_controller_is_taken_over_without_an_alarm(context: Any) -> 
     cap = Captured(context)
     cap.start()
     for seq in range(1, 4):
-        cap.node.on_watched(graph.SERVO_JF.name, seq + 700)
+        cap.node.on_watched(contract.SERVO_JF.name, seq + 700)
         cap.command(seq - 1, TAU)
     cap.wall += 3.0  # killed; its successor numbers from 1 again, seconds later
     for seq in range(1, 4):
-        cap.node.on_watched(graph.SERVO_JF.name, seq)
+        cap.node.on_watched(contract.SERVO_JF.name, seq)
         cap.command(seq + 2, TAU)
     assert not cap.node.intruded and cap.node.braked_steps == 0
-    assert cap.node.intruders.guards[graph.SERVO_JF.name].adoptions == 1
+    assert cap.node.intruders.guards[contract.SERVO_JF.name].adoptions == 1
     cap.close()
 
 
@@ -500,7 +500,7 @@ def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(context: Any) ->
     twin = Twin()
     cap.start()
     cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
-    cap.graph[graph.PLANT_SERVO_JF.name].append("/ns/fuzzer")
+    cap.graph[contract.PLANT_SERVO_JF.name].append("/ns/fuzzer")
     cap.node.poll_intruders()
     assert "/slave/plant/servo_jf: /ns/fuzzer (expected bridge)" in cap.status(COMMANDS_STATUS)[1]
     for _ in range(2):
@@ -510,7 +510,7 @@ def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(context: Any) ->
         twin.step(None)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert cap.node.ignored_commands == 2
-    cap.graph[graph.PLANT_SERVO_JF.name].remove("/ns/fuzzer")
+    cap.graph[contract.PLANT_SERVO_JF.name].remove("/ns/fuzzer")
     cap.node.poll_intruders()
     cap.now_ns += 2_000_000
     cap.node.on_timer()  # nothing fresh since the intruder left: still braked
@@ -535,7 +535,7 @@ def test_spun_plant_finds_a_real_second_publisher(context: Any) -> None:
     cap = Captured(context, capture=False, intruder_poll_s=0.05, lockstep_command_wait_s=60.0)
     cap.start()
     rogue = rclpy.create_node("rogue", context=context)
-    rogue.create_publisher(JointState, graph.SERVO_JF.name, graph.SERVO_JF.qos)
+    rogue.create_publisher(JointState, contract.SERVO_JF.name, contract.SERVO_JF.qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(cap.node)
     executor.add_node(rogue)

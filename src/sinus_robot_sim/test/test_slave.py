@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from sinus_robot_sim.dynamics import SlavePlant, load_plant_params, perturbed
 from sinus_robot_sim.plant_noise import SensorNoise
 from sinus_robot_sim.slave import (

@@ -7,10 +7,11 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
-from sinus_robot_sim.conversions import MessageError, time_msg
-from sinus_robot_sim.input_checks import InputGate
-from sinus_robot_sim.joints import JOINT_NAMES
-from sinus_robot_sim.safety import (
+
+from sinus_common.conversions import MessageError, time_msg
+from sinus_common.gates import InputGate
+from sinus_common.joints import JOINT_NAMES
+from sinus_common.safety import (
     ERROR,
     OK,
     STALE,

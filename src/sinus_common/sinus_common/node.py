@@ -15,7 +15,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -25,7 +25,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from sinus_robot_sim.graph import Topic
+from sinus_common import params
+from sinus_common.contract import Topic
+
+T = TypeVar("T")
 
 
 class GraphNode(Node):
@@ -88,6 +91,30 @@ class GraphNode(Node):
                 f"({_reason(exc, default, low, high)})"
             ) from exc
 
+    def declare_struct(self, cls: type[T]) -> T:
+        """Declare every field of the parameter struct `cls` (`sinus_common.params`) as a
+        ROS parameter with its descriptor and range, and return the struct built from the
+        values given (its `validate()` run; a violation stops the node with one line)."""
+        values = {}
+        for name, default, info in params.fields(cls):
+            ros_default = list(default) if isinstance(default, tuple) else default
+            value = self.declare(
+                name,
+                ros_default,
+                info.description,
+                low=info.low if not isinstance(default, tuple) else None,
+                high=info.high if not isinstance(default, tuple) else None,
+                read_only=info.read_only,
+            )
+            try:
+                values[name] = params.check_value(name, value, default, info)
+            except params.ParameterError as exc:
+                raise StartupError(f"parameter {exc} (node {self.get_name()})") from None
+        try:
+            return params.from_mapping(cls, values)
+        except params.ParameterError as exc:
+            raise StartupError(f"node {self.get_name()}: {exc}") from None
+
     def declare_sender_timing(self, streams: str) -> tuple[int, int]:
         """The two wall-time parameters of a node's sequence-number guards on `streams`
         (safety.SequenceGuard), declared; returns (adopt_after_ns, clear_after_ns)."""
@@ -128,9 +155,12 @@ class GraphNode(Node):
                 f"(its parameters: {known})"
             )
 
-    def counted_publisher(self, topic: Topic, msg_cls: type) -> Callable[[Any], None]:
-        """A publish function for `topic` that counts each message sent."""
-        publisher = self.create_publisher(msg_cls, topic.name, topic.qos)
+    def counted_publisher(
+        self, topic: Topic, msg_cls: type, *, qos: Any = None
+    ) -> Callable[[Any], None]:
+        """A publish function for `topic` that counts each message sent; `qos` (an rclpy
+        QoSProfile) replaces the contract's, as the player does with a bag's offered QoS."""
+        publisher = self.create_publisher(msg_cls, topic.name, topic.qos if qos is None else qos)
         name = topic.name
         counts = self.published
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
-from sinus_robot_sim.input_checks import REASONS, InputGate
+from sinus_common.gates import REASONS, InputGate
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 

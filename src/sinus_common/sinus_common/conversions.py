@@ -15,7 +15,7 @@ from geometry_msgs.msg import Point, PoseStamped
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from sinus_robot_sim.joints import JOINT_NAMES
+from sinus_common.joints import JOINT_NAMES
 
 NS_PER_S = 1_000_000_000
 

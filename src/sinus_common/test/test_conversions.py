@@ -3,7 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from sinus_robot_sim.conversions import (
+
+from sinus_common.conversions import (
     MessageError,
     joint_state,
     joint_vector,
