@@ -14,6 +14,7 @@ packages' tests share these fixtures without importing each other or `sinus_brin
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -60,6 +61,14 @@ def capture(node: Any, **sinks: list[Any]) -> None:
         setattr(node, attr, sink.append)
 
 
+@functools.cache
+def _typestore() -> Any:
+    """rosbags' Jazzy typestore, built once (building one takes ~40 ms)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
 def joint_state_cdr(
     t_ns: int,
     position: Sequence[float] | np.ndarray = (),
@@ -69,9 +78,7 @@ def joint_state_cdr(
 ) -> bytes:
     """The CDR of a JointState stamped t_ns, as a publisher sends it (rosbags' serializer:
     rclpy's `serialize_message` appends a pad that rosbags' strict reader refuses)."""
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = _typestore()
     types = store.types
     msg = types["sensor_msgs/msg/JointState"](
         header=types["std_msgs/msg/Header"](

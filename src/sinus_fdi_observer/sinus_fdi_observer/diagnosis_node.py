@@ -23,12 +23,11 @@ pairing wait for a command that will not come.
 
 from __future__ import annotations
 
-import copy
 import time
-from collections import deque
+from collections.abc import Iterable
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import JointState
@@ -41,148 +40,53 @@ from sinus_common.conversions import (
     stamp_ns,
     time_msg,
 )
-from sinus_common.gates import InputGate
-from sinus_common.joints import JOINT_NAMES, ConfigError
+from sinus_common.joints import ConfigError
 from sinus_common.node import GraphNode, StartupError, run
-from sinus_common.safety import status_of_gates
-from sinus_fdi_observer.diagnosis import STALE, DiagnosisStep
-from sinus_fdi_observer.model import ModelError, default_model_path
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_fdi_observer.pipeline import MODELS, Measurement, StepPairer, build_core
-from sinus_fdi_observer.settings import SettingsError, default_settings_path
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.ranges import input_range
-from sinus_robot_sim.slave import default_plant_file
-
-#: What the node reads of each input.
-MEASURED_CHANNELS = ("position", "velocity", "effort")
-COMMAND_CHANNELS = ("effort",)
-INPUT_STATUS = "diagnosis: input"
-#: The input status goes out at least this often [ns of the node's clock] while only bad
-#: messages come (with the per-joint statuses otherwise, every diagnostics_period_s).
-INPUT_STATUS_PERIOD_NS = 1_000_000_000
-#: Accepted stamps remembered per input for input_status (far more than can be ahead).
-RECENT_STAMPS = 256
-
-
-def _stamp_text(t_ns: int | None) -> str:
-    return "" if t_ns is None else f"{t_ns * 1e-9:.3f}"
+from sinus_fdi_observer.builder import build_diagnosis_core, input_gates, nominal_plant
+from sinus_fdi_observer.diagnosis import DiagnosisStep
+from sinus_fdi_observer.model import ModelError
+from sinus_fdi_observer.params import DiagnosisNodeConfig
+from sinus_fdi_observer.pipeline import Measurement, StepPairer
+from sinus_fdi_observer.settings import SettingsError
+from sinus_fdi_observer.status import (
+    DiagnosticsThrottle,
+    InputStatus,
+    StaleWatch,
+    Status,
+    joint_statuses,
+    stale_statuses,
+)
 
 
 class DiagnosisNode(GraphNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("diagnosis", **kwargs)
-        observer = self.declare("observer", "ts_rflo", f"Fault observer: one of {OBSERVERS}.")
-        variant = self.declare(
-            "model", "fuzzy_arx_laguerre", f"Identified model the observer runs on: {MODELS}."
-        )
-        model_file = self.declare(
-            "model_file", "", "Identified model YAML (empty: the installed config/model.yaml)."
-        )
-        settings_file = self.declare(
-            "settings_file",
-            "",
-            "Observer and threshold settings YAML (empty: the installed config/diagnosis.yaml).",
-        )
-        params_file = self.declare(
-            "params_file",
-            "",
-            "Nominal plant parameter YAML for the momentum observer and the input gates' "
-            "physical range (empty: sinus_robot_sim's).",
-        )
-        self.diagnostics_period_ns = round(
-            1e9
-            * self.declare(
-                "diagnostics_period_s",
-                0.1,
-                "Publish /diagnostics at least this often [s of message time].",
-                low=0.001,
-                high=60.0,
-            )
-        )
-        if observer not in OBSERVERS:
-            raise StartupError(f"parameter observer: '{observer}' is not one of {OBSERVERS}")
-        if variant not in MODELS:
-            raise StartupError(f"parameter model: '{variant}' is not one of {MODELS}")
-        clock_tolerance_s = self.declare(
-            "clock_tolerance_s",
-            0.5,
-            "Drop a message stamped further than this from the node's clock [s]; in "
-            "lock-step only a stamp ahead of /clock is checked (see clock_reference).",
-            low=0.001,
-            high=1.0e6,
-        )
+        self.config = config = self.declare_struct(DiagnosisNodeConfig)
         try:
-            nominal = load_plant_params(params_file or default_plant_file())
-            self.core = build_core(
-                observer,
-                settings_file or default_settings_path(),
-                model_file or default_model_path(),
-                nominal,
-                variant,
-            )
+            nominal = nominal_plant(config)
+            self.core = build_diagnosis_core(config, nominal)
         except (ModelError, SettingsError, ConfigError, OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
-        physical = input_range(nominal)
-        tolerance_ns = round(clock_tolerance_s * 1e9)
-        self.gates = {
-            topic: InputGate(topic, channels, physical, clock_tolerance_ns=tolerance_ns)
-            for topic, channels in (
-                (contract.MEASURED_JS.name, MEASURED_CHANNELS),
-                (contract.SERVO_JF.name, COMMAND_CHANNELS),
-            )
-        }
-        # The latest stamps accepted per topic: the status of a step counts only what was
-        # accepted stamped before it (see input_status).
-        self.recent: dict[str, deque[int]] = {
-            topic: deque(maxlen=RECENT_STAMPS) for topic in self.gates
-        }
-        self.input_level_sent: int | None = None
-        self.input_sent_ns: int | None = None  # node's clock when the input status went out
-        self.stale_after_s = self.declare(
-            "stale_after_s",
-            0.5,
-            "Real time: report every joint STALE when no measurement came for this long [s].",
-            low=0.01,
-            high=60.0,
-        )
-        self.lockstep_stale_after_s = self.declare(
-            "lockstep_stale_after_s",
-            3.0,
-            "Lock-step: report every joint STALE when no measurement came for this long of "
-            "wall time before the run's end (/clock stands still: the plant is gone) [s].",
-            low=0.01,
-            high=600.0,
-        )
-        self.duration_ns = round(
-            1e9
-            * self.declare(
-                "duration_s",
-                0.0,
-                "Lock-step: the plant's duration_s (0: unknown); no measurement is expected "
-                "after the one stamped at or after it, so none coming then is no fault [s].",
-                low=0.0,
-                high=1e6,
-            )
-        )
-        self.observer = observer
+        self.gates = input_gates(config, nominal)
+        self.inputs = InputStatus(self.gates, self.get_name())
+        self.observer = config.observer
         self.sim_time = self.lockstep()
         self.pairer = StepPairer(wait=self.sim_time)
-        self.last_diagnostics_ns: int | None = None
-        self.last_step: DiagnosisStep | None = None
-        # When the last measurement was stepped: the node's clock (real time) and the
-        # steady clock (lock-step, where /clock stands still once the plant is gone).
-        self.last_data_ns = self.get_clock().now().nanoseconds
-        self.last_data_steady_ns = time.monotonic_ns()
-        self.stale = False
-        self.stale_sent_ns = 0  # of the clock check_stale / check_stale_lockstep reads
+        self.throttle = DiagnosticsThrottle(config.diagnostics_period_ns)
+        self.watch = StaleWatch(
+            stale_after_s=config.stale_after_s,
+            lockstep_stale_after_s=config.lockstep_stale_after_s,
+            duration_ns=config.duration_ns,
+            last_data_ns=self._clock_ns(),
+            last_data_steady_ns=time.monotonic_ns(),
+        )
         if not self.sim_time:
             # A silent sensor is itself news (diagnostic_updater's STALE).
-            self.create_timer(self.stale_after_s / 2.0, self.check_stale)
+            self.create_timer(config.stale_after_s / 2.0, self.check_stale)
         else:
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(
-                min(0.25, self.lockstep_stale_after_s / 2.0),
+                min(0.25, config.lockstep_stale_after_s / 2.0),
                 self.check_stale_lockstep,
                 clock=steady,
             )
@@ -233,7 +137,7 @@ class DiagnosisNode(GraphNode):
         base, e.g. a wall-clock stamp in a simulated run). Nothing is checked before the
         first /clock (the clock reads 0).
         """
-        now = int(self.get_clock().now().nanoseconds)
+        now = self._clock_ns()
         if not self.sim_time:
             return now
         if now == 0:
@@ -254,7 +158,7 @@ class DiagnosisNode(GraphNode):
             self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
             self.publish_input_status()
             return None
-        self.recent[topic].append(t_ns)
+        self.inputs.accepted(topic, t_ns)
         return t_ns, values
 
     def on_command(self, msg: JointState) -> None:
@@ -273,100 +177,49 @@ class DiagnosisNode(GraphNode):
         self.pairer.add_measurement(Measurement(t_ns, v["position"], v["velocity"], v["effort"]))
         self.process()
 
-    def input_status(self, before_ns: int | None = None) -> DiagnosticStatus:
-        """`diagnosis: input` (status_of_gates over both gates).
+    def _clock_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
 
-        `before_ns` (a step's stamp): count as accepted only the messages stamped before
-        it. What else has arrived when a step is published depends on the machine's speed
-        (a lagging node has the next measurement and command queued already), so a
-        lock-step run's /diagnostics stay the same on any machine. None: all so far.
-        """
-        gates = []
-        for topic, gate in self.gates.items():
-            if before_ns is None:
-                gates.append(gate)
-                continue
-            ahead = 0
-            for t_ns in reversed(self.recent[topic]):
-                if t_ns < before_ns:
-                    break
-                ahead += 1
-            view = copy.copy(gate)
-            view.accepted = gate.accepted - ahead
-            gates.append(view)
-        level, message, values = status_of_gates(gates)
-        self.input_level_sent = level
-        self.input_sent_ns = int(self.get_clock().now().nanoseconds)
-        return diagnostic_status(INPUT_STATUS, self.get_name(), level, message, values)
+    def _diagnostic_array(self, header_ns: int, statuses: Iterable[Status]) -> DiagnosticArray:
+        array = DiagnosticArray()
+        array.header.stamp = time_msg(header_ns)
+        for status in statuses:
+            array.status.append(diagnostic_status(*status))
+        return array
 
     def publish_input_status(self) -> None:
-        """After a drop: the input status alone, when its level changed or once every
-        INPUT_STATUS_PERIOD_NS of the node's clock (the per-joint statuses go out with
-        the steps; while only bad messages come there are none)."""
-        level = status_of_gates(self.gates.values())[0]
-        now = int(self.get_clock().now().nanoseconds)
-        due = self.input_sent_ns is None or now - self.input_sent_ns >= INPUT_STATUS_PERIOD_NS
-        if level == self.input_level_sent and not due:
-            return
-        array = DiagnosticArray()
-        array.header.stamp = time_msg(max(0, now))
-        array.status.append(self.input_status())
-        self.pub_diag(array)
+        """After a drop: the input status alone, when `InputStatus.due_alone` says so."""
+        now = self._clock_ns()
+        if self.inputs.due_alone(now):
+            self.pub_diag(self._diagnostic_array(max(0, now), [self.inputs.status(now)]))
 
     def process(self) -> None:
         for m, u in self.pairer.ready():
             step = self.core.step(m.t_ns, m.position, m.velocity, m.effort, u)
-            self.last_step = step
-            self.last_data_ns = self.get_clock().now().nanoseconds
-            self.last_data_steady_ns = time.monotonic_ns()
-            self.stale = False
+            self.watch.stepped(step.t_ns, self._clock_ns(), time.monotonic_ns())
             self.publish(step)
 
     def check_stale(self) -> None:
         """Real time: every joint STALE once no measurement was stepped for stale_after_s,
         again every second while it lasts (the input status with it says whether
         measurements come and are dropped)."""
-        now = self.get_clock().now().nanoseconds
-        if now - self.last_data_ns < self.stale_after_s * 1e9:
-            return
-        self.publish_stale(now, now, f"no measurement for {self.stale_after_s:g} s")
+        now = self._clock_ns()
+        message = self.watch.real_time(now)
+        if message is not None:
+            self.publish_stale(now, message)
 
     def check_stale_lockstep(self) -> None:
         """Lock-step, steady-clock timer: every joint STALE once no measurement was
-        stepped for lockstep_stale_after_s of wall time, again every second while it
-        lasts. Not before the first measurement (nothing is owed yet), nor after the one
-        stamped at or after duration_s (the run is over)."""
-        if self.last_step is None:
-            return
-        if self.duration_ns > 0 and self.last_step.t_ns >= self.duration_ns:
-            return
-        now = time.monotonic_ns()
-        if now - self.last_data_steady_ns < self.lockstep_stale_after_s * 1e9:
-            return
-        self.publish_stale(
-            now,
-            self.get_clock().now().nanoseconds,
-            f"no measurement for {self.lockstep_stale_after_s:g} s of wall time "
-            "(/clock stands still)",
-        )
+        stepped for lockstep_stale_after_s of wall time (`StaleWatch.lockstep`)."""
+        message = self.watch.lockstep(time.monotonic_ns())
+        if message is not None:
+            self.publish_stale(self._clock_ns(), message)
 
-    def publish_stale(self, now_ns: int, header_ns: int, message: str) -> None:
-        """The STALE array (every joint, and the input status), unless one went out less
-        than a second ago by `now_ns` (the clock the caller watches)."""
-        if self.stale and now_ns - self.stale_sent_ns < INPUT_STATUS_PERIOD_NS:
-            return
-        self.stale = True
-        self.stale_sent_ns = now_ns
-        array = DiagnosticArray()
-        array.header.stamp = time_msg(max(0, header_ns))
-        for name in JOINT_NAMES:
-            array.status.append(
-                diagnostic_status(
-                    f"diagnosis: {name}", name, STALE, message, {"observer": self.observer}
-                )
-            )
-        array.status.append(self.input_status())
-        self.pub_diag(array)
+    def publish_stale(self, header_ns: int, message: str) -> None:
+        """The STALE array: every joint, and the input status."""
+        statuses = stale_statuses(message, self.observer)
+        statuses.append(self.inputs.status(self._clock_ns()))
+        self.pub_diag(self._diagnostic_array(max(0, header_ns), statuses))
 
     def publish(self, s: DiagnosisStep) -> None:
         t = s.t_ns
@@ -378,47 +231,13 @@ class DiagnosisNode(GraphNode):
         self.pub_thresholds(
             joint_state(t, s.threshold_position, s.threshold_sensor, s.threshold_torque)
         )
-        due = (
-            self.last_diagnostics_ns is None
-            or t - self.last_diagnostics_ns >= self.diagnostics_period_ns
-        )
-        if s.changed or due:
-            self.last_diagnostics_ns = t
+        if self.throttle.due(t, s.changed):
             self.pub_diag(self.diagnostics(s))
 
     def diagnostics(self, s: DiagnosisStep) -> DiagnosticArray:
-        array = DiagnosticArray()
-        array.header.stamp = time_msg(s.t_ns)
-        for j, name in enumerate(JOINT_NAMES):
-            vd = s.verdicts[j]
-            array.status.append(
-                diagnostic_status(
-                    f"diagnosis: {name}",
-                    name,
-                    vd.level,
-                    vd.message,
-                    {
-                        "observer": self.observer,
-                        "detected_stamp": _stamp_text(vd.detected_ns),
-                        "identified_stamp": _stamp_text(vd.identified_ns),
-                        "identified_as": vd.identified_as,
-                        "sensor_channel": vd.sensor_channel,
-                        "flags": int(s.flags[j]),
-                        "residual_position": f"{s.residual_position[j]:.6g}",
-                        "threshold_position": f"{s.threshold_position[j]:.6g}",
-                        "residual_sensor": f"{s.residual_sensor[j]:.6g}",
-                        "threshold_sensor": f"{s.threshold_sensor[j]:.6g}",
-                        "residual_torque": f"{s.residual_torque[j]:.6g}",
-                        "threshold_torque": f"{s.threshold_torque[j]:.6g}",
-                        "threshold_fault": f"{s.threshold_fault[j]:.6g}",
-                        "actuator_fault_estimate": f"{s.actuator_fault[j]:.6g}",
-                        "encoder_fault_estimate": f"{s.encoder_fault[j]:.6g}",
-                        "torque_sensor_fault_estimate": f"{s.torque_sensor_fault[j]:.6g}",
-                    },
-                )
-            )
-        array.status.append(self.input_status(s.t_ns))
-        return array
+        statuses = joint_statuses(s, self.observer)
+        statuses.append(self.inputs.status(self._clock_ns(), s.t_ns))
+        return self._diagnostic_array(s.t_ns, statuses)
 
 
 def main(args: list[str] | None = None) -> None:

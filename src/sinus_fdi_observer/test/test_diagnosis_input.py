@@ -13,19 +13,18 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from sinus_bringup import processes
 from sinus_common import contract
 from sinus_common.conversions import joint_state, stamp_ns
 from sinus_common.joints import JOINT_NAMES
-from sinus_fdi_observer.diagnosis_node import INPUT_STATUS, DiagnosisNode
+from sinus_common.testing import build_node, capture
+from sinus_fdi_observer.diagnosis_node import DiagnosisNode
+from sinus_fdi_observer.status import INPUT_STATUS
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.ranges import drive_speed_limit, input_range
 from sinus_robot_sim.slave import default_plant_file
@@ -57,39 +56,25 @@ def command(k: int) -> JointState:
     return joint_state(stamp(k), effort=U * math.cos(0.2 * k))
 
 
-@pytest.fixture(scope="module")
-def context(monkeypatch_module: pytest.MonkeyPatch) -> Iterator[Any]:
-    monkeypatch_module.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    with processes.isolated_domain() as domain_id:
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain_id)
-        yield ctx
-        ctx.try_shutdown()
-
-
-@pytest.fixture(scope="module")
-def monkeypatch_module() -> Iterator[pytest.MonkeyPatch]:
-    with pytest.MonkeyPatch.context() as mp:
-        yield mp
-
-
 class Captured:
-    """A diagnosis node whose publishers append to lists; `stepped` lists the stamps
-    `core.step` was called with (what reached the observer)."""
+    """A diagnosis node whose publishers append to lists (`sinus_common.testing.capture`);
+    `stepped` lists the stamps `core.step` was called with (what reached the observer)."""
 
     def __init__(self, context: Any, **params: Any) -> None:
         params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
         params.setdefault("observer", "gmo")  # no identified model to load: fast
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = DiagnosisNode(context=context, parameter_overrides=overrides)
+        self.node = build_node(DiagnosisNode, context, **params)
         self.estimates: list[JointState] = []
         self.residuals: list[JointState] = []
         self.diagnostics: list[DiagnosticArray] = []
-        self.node.pub_estimate = self.estimates.append
-        self.node.pub_sensor = lambda _msg: None
-        self.node.pub_residuals = self.residuals.append
-        self.node.pub_thresholds = lambda _msg: None
-        self.node.pub_diag = self.diagnostics.append
+        capture(
+            self.node,
+            pub_estimate=self.estimates,
+            pub_sensor=[],
+            pub_residuals=self.residuals,
+            pub_thresholds=[],
+            pub_diag=self.diagnostics,
+        )
         self.stepped: list[int] = []
         step = self.node.core.step
 
@@ -130,10 +115,10 @@ def input_statuses(arrays: list[DiagnosticArray]) -> list[tuple[int, str, dict[s
     ]
 
 
-@pytest.fixture(scope="module")
-def reference(context: Any) -> Iterator[Captured]:
+@pytest.fixture
+def reference(rclpy_context: Any) -> Iterator[Captured]:
     """STEPS healthy lock-step cycles, nothing bad in them."""
-    ref = Captured(context)
+    ref = Captured(rclpy_context)
     for k in range(STEPS):
         ref.step(k)
     yield ref
@@ -195,10 +180,10 @@ def bad_measurements() -> dict[str, tuple[str, JointState]]:
 
 @pytest.mark.parametrize("defect", sorted(bad_measurements()))
 def test_a_bad_measurement_is_dropped_and_never_reaches_the_observer(
-    context: Any, reference: Captured, defect: str
+    rclpy_context: Any, reference: Captured, defect: str
 ) -> None:
     reason, bad = bad_measurements()[defect]
-    run = Captured(context)
+    run = Captured(rclpy_context)
     for k in range(5):
         run.step(k)
     stepped, published = list(run.stepped), len(run.estimates)
@@ -221,9 +206,9 @@ def test_a_bad_measurement_is_dropped_and_never_reaches_the_observer(
 
 
 def test_a_bad_command_is_dropped_and_the_real_one_of_its_stamp_is_paired(
-    context: Any, reference: Captured
+    rclpy_context: Any, reference: Captured
 ) -> None:
-    run = Captured(context)
+    run = Captured(rclpy_context)
     for k in range(7):
         run.step(k)
     run.clock(stamp(7))
@@ -246,8 +231,8 @@ def test_a_bad_command_is_dropped_and_the_real_one_of_its_stamp_is_paired(
     run.close()
 
 
-def test_stamps_out_of_order_are_dropped(context: Any, reference: Captured) -> None:
-    run = Captured(context)
+def test_stamps_out_of_order_are_dropped(rclpy_context: Any, reference: Captured) -> None:
+    run = Captured(rclpy_context)
     for k in range(10):
         run.step(k)
     run.node.on_measured(measurement(9))  # again
@@ -263,8 +248,8 @@ def test_stamps_out_of_order_are_dropped(context: Any, reference: Captured) -> N
     run.close()
 
 
-def test_lockstep_drops_a_stamp_ahead_of_the_clock_but_not_one_behind(context: Any) -> None:
-    run = Captured(context, clock_tolerance_s=0.5)
+def test_lockstep_drops_a_stamp_ahead_of_the_clock_but_not_one_behind(rclpy_context: Any) -> None:
+    run = Captured(rclpy_context, clock_tolerance_s=0.5)
     run.step(0)
     run.clock(stamp(1))
     ahead = measurement(1)
@@ -284,8 +269,8 @@ def test_lockstep_drops_a_stamp_ahead_of_the_clock_but_not_one_behind(context: A
     run.close()
 
 
-def test_lockstep_checks_no_clock_before_the_first_clock_message(context: Any) -> None:
-    run = Captured(context)  # /clock never set: the node's clock reads 0
+def test_lockstep_checks_no_clock_before_the_first_clock_message(rclpy_context: Any) -> None:
+    run = Captured(rclpy_context)  # /clock never set: the node's clock reads 0
     late = measurement(0)
     late.header.stamp.sec = 1_765_000_000  # a wall-clock stamp: nothing to compare with yet
     run.node.on_measured(late)
@@ -293,8 +278,8 @@ def test_lockstep_checks_no_clock_before_the_first_clock_message(context: Any) -
     run.close()
 
 
-def test_real_time_drops_stale_and_future_stamps(context: Any) -> None:
-    run = Captured(context, use_sim_time=False, clock_tolerance_s=0.5)
+def test_real_time_drops_stale_and_future_stamps(rclpy_context: Any) -> None:
+    run = Captured(rclpy_context, use_sim_time=False, clock_tolerance_s=0.5)
     now = run.node.get_clock().now().nanoseconds
     stale = joint_state(now - 2_000_000_000, Q, V, TAU)
     future = joint_state(now + 2_000_000_000, Q, V, TAU)
@@ -309,8 +294,8 @@ def test_real_time_drops_stale_and_future_stamps(context: Any) -> None:
     run.close()
 
 
-def test_the_first_drop_is_on_diagnostics_at_once_and_stays(context: Any) -> None:
-    run = Captured(context)
+def test_the_first_drop_is_on_diagnostics_at_once_and_stays(rclpy_context: Any) -> None:
+    run = Captured(rclpy_context)
     for k in range(3):
         run.step(k)
     before = len(run.diagnostics)
@@ -403,9 +388,9 @@ def interleavings(draw: st.DrawFn) -> list[tuple[str, int]]:
 )
 @given(order=interleavings(), bad=attacks())
 def test_bad_messages_anywhere_change_nothing_but_the_input_status(
-    context: Any, reference: Captured, order: list[tuple[str, int]], bad: list[Any]
+    rclpy_context: Any, reference: Captured, order: list[tuple[str, int]], bad: list[Any]
 ) -> None:
-    run = Captured(context)
+    run = Captured(rclpy_context)
     last: dict[str, int | None] = {MEASURED: None, COMMAND: None}
     for i, (topic, k) in enumerate(order):
         run.clock(stamp(k))
@@ -440,12 +425,12 @@ def test_bad_messages_anywhere_change_nothing_but_the_input_status(
 )
 @given(order=interleavings())
 def test_diagnostics_do_not_depend_on_the_order_the_streams_arrive_in(
-    context: Any, reference: Captured, order: list[tuple[str, int]]
+    rclpy_context: Any, reference: Captured, order: list[tuple[str, int]]
 ) -> None:
     """A lagging node has the next measurement and command queued when it publishes a
     step: the input status counts what is stamped before the step, so a lock-step run's
     /diagnostics are the same on any machine (test_teleop_loop compares them)."""
-    run = Captured(context)
+    run = Captured(rclpy_context)
     for topic, k in order:
         run.clock(stamp(k))
         (run.node.on_measured if topic == MEASURED else run.node.on_command)(
@@ -464,16 +449,16 @@ def stale_arrays(run: Captured) -> list[DiagnosticArray]:
 
 
 def test_lockstep_reports_stale_when_measurements_stop_before_the_run_ends(
-    context: Any,
+    rclpy_context: Any,
 ) -> None:
-    run = Captured(context, duration_s=2.0, lockstep_stale_after_s=0.2)
+    run = Captured(rclpy_context, duration_s=2.0, lockstep_stale_after_s=0.2)
     run.node.check_stale_lockstep()
     assert stale_arrays(run) == []  # nothing owed before the first measurement
     for k in range(5):
         run.step(k)
     run.node.check_stale_lockstep()
     assert stale_arrays(run) == []  # measurements are coming
-    run.node.last_data_steady_ns -= 300_000_000  # 0.3 s of wall time without one
+    run.node.watch.last_data_steady_ns -= 300_000_000  # 0.3 s of wall time without one
     run.node.check_stale_lockstep()
     (array,) = stale_arrays(run)
     assert [s.name for s in array.status] == [
@@ -485,27 +470,27 @@ def test_lockstep_reports_stale_when_measurements_stop_before_the_run_ends(
     assert stamp_ns(array.header.stamp) == stamp(4)  # /clock stands at the last step
     run.node.check_stale_lockstep()
     assert len(stale_arrays(run)) == 1  # again only a second later
-    run.node.stale_sent_ns -= 1_000_000_000
+    run.node.watch.stale_sent_ns -= 1_000_000_000
     run.node.check_stale_lockstep()
     assert len(stale_arrays(run)) == 2
     run.close()
 
 
-def test_lockstep_reports_no_stale_after_the_run_s_last_step(context: Any) -> None:
-    run = Captured(context, duration_s=(stamp(3) / 1e9), lockstep_stale_after_s=0.2)
+def test_lockstep_reports_no_stale_after_the_run_s_last_step(rclpy_context: Any) -> None:
+    run = Captured(rclpy_context, duration_s=(stamp(3) / 1e9), lockstep_stale_after_s=0.2)
     for k in range(4):
         run.step(k)
-    run.node.last_data_steady_ns -= 10_000_000_000
+    run.node.watch.last_data_steady_ns -= 10_000_000_000
     run.node.check_stale_lockstep()
     assert stale_arrays(run) == []
     run.close()
 
 
-def test_real_time_reports_stale_on_the_node_s_clock(context: Any) -> None:
-    run = Captured(context, use_sim_time=False, stale_after_s=0.5)
+def test_real_time_reports_stale_on_the_node_s_clock(rclpy_context: Any) -> None:
+    run = Captured(rclpy_context, use_sim_time=False, stale_after_s=0.5)
     run.node.check_stale()
     assert stale_arrays(run) == []
-    run.node.last_data_ns -= 600_000_000
+    run.node.watch.last_data_ns -= 600_000_000
     run.node.check_stale()
     (array,) = stale_arrays(run)
     assert array.status[0].message == "no measurement for 0.5 s"

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from sinus_common.testing import joint_state_cdr
 from sinus_fdi_observer import identification as idn
 from sinus_fdi_observer import identify as cmd
 from sinus_fdi_observer.model import (
@@ -352,38 +353,27 @@ def test_identify_rejects_a_constant_torque() -> None:
 # --- the command --------------------------------------------------------------------------
 
 
-def joint_state_cdr(t_ns: int, position: np.ndarray, effort: np.ndarray) -> bytes:
-    from sinus_bringup.bag_io import TYPESTORE
-
-    cls = TYPESTORE.types["sensor_msgs/msg/JointState"]
-    header = TYPESTORE.types["std_msgs/msg/Header"]
-    stamp = TYPESTORE.types["builtin_interfaces/msg/Time"]
-    msg = cls(
-        header=header(stamp=stamp(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=""),
-        name=["translation", "rotation", "deflection", "gripper"],
-        position=np.asarray(position, dtype=np.float64),
-        velocity=np.zeros(0),
-        effort=np.asarray(effort, dtype=np.float64),
-    )
-    return bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
-
-
 def write_bag(
     path: Path, seg: idn.Segment, topics: tuple[str, ...] = (cmd.MEASURED_JS, cmd.SERVO_JF)
 ) -> None:
-    from sinus_bringup.bag_io import BagWriter
-    from sinus_common import contract
+    """A rosbag2 (MCAP) of the segment at 500 Hz: encoder readings and commands."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
 
-    qos = contract.MEASURED_JS.qos
-    with BagWriter(path) as writer:
-        for topic in topics:
-            writer.add_topic(topic, "sensor_msgs/msg/JointState", [qos])
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections = {
+            topic: writer.add_connection(topic, "sensor_msgs/msg/JointState", typestore=typestore)
+            for topic in topics
+        }
         for k in range(len(seg)):
             t_ns = k * 2_000_000
             if cmd.MEASURED_JS in topics:
-                writer.write(cmd.MEASURED_JS, t_ns, joint_state_cdr(t_ns, seg.y[k], seg.u[k] * 0))
+                cdr = joint_state_cdr(t_ns, seg.y[k], effort=seg.u[k] * 0)
+                writer.write(connections[cmd.MEASURED_JS], t_ns, cdr)
             if cmd.SERVO_JF in topics:
-                writer.write(cmd.SERVO_JF, t_ns, joint_state_cdr(t_ns, np.zeros(0), seg.u[k]))
+                cdr = joint_state_cdr(t_ns, np.zeros(0), effort=seg.u[k])
+                writer.write(connections[cmd.SERVO_JF], t_ns, cdr)
 
 
 def test_identify_command_writes_a_loadable_model(

@@ -4,7 +4,7 @@ A stick deflection is a velocity command, integrated into a master position that
 teleoperation chain then treats exactly like a haptic handle's position. Two buttons
 stand in for the console's foot pedals: the clutch, and the operator-presence (deadman)
 switch that a real console senses at the head rest. The axes and buttons arrive as plain
-sequences, so this module needs no ROS import; the node converts the message.
+sequences, so this module needs no rclpy; the node converts the message.
 
 `JoyGate` checks each received message before the console uses it (as `InputGate` does
 for joint messages): at least the axes and buttons the mapping reads, finite axes within
@@ -16,13 +16,14 @@ master holds) until a good one comes.
 from __future__ import annotations
 
 import math
-from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from sinus_common.conversions import MessageError
+from sinus_common.gates import InputGate
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
@@ -174,41 +175,32 @@ class JoyIntegrator:
         return self._q.copy(), clutch, operator_present
 
 
-#: Why a Joy message is dropped (the keys of `JoyGate.rejected`; input_checks.REASONS).
+#: Why a Joy message is dropped (the keys of `JoyGate.rejected`; of gates.REASONS).
 JOY_REASONS = ("malformed", "out_of_range", "out_of_order")
 
 
-class JoyInputError(ValueError):
+class JoyInputError(MessageError):
     """A received Joy message that cannot be used; the text says what is wrong."""
 
 
-class JoyGate:
+class JoyGate(InputGate):
     """The checks of the /joy subscription; `accept` returns the usable axes and buttons.
 
-    Counts like `sinus_common.gates.InputGate` (`accepted`, `rejected` by
-    reason, `dropped`, `last_error`), so `safety.status_of_gates` reports it the same way.
-    No clock check: a joystick driver stamps with the wall clock, whatever clock the
-    master runs on (lock-step: the plant's /clock).
+    An `InputGate` with no joint channels: it counts as one (`accepted`, `rejected` by
+    reason, `dropped`, `last_error`), so `safety.status_of_gates` reports it the same
+    way, and takes stamps as one (after the last accepted). No clock check: a joystick
+    driver stamps with the wall clock, whatever clock the master runs on (lock-step: the
+    plant's /clock).
     """
 
     def __init__(self, mapping: JoyMapping, topic: str = "/joy") -> None:
+        super().__init__(topic, ())
         self.mapping = mapping
-        self.topic = topic
-        self.last_ns: int | None = None
-        self.accepted = 0
-        self.rejected: Counter[str] = Counter()
-        self.last_error = ""
-
-    @property
-    def dropped(self) -> int:
-        return int(sum(self.rejected.values()))
 
     def _reject(self, reason: str, text: str) -> JoyInputError:
-        self.rejected[reason] += 1
-        self.last_error = f"{self.topic}: {text}"
-        return JoyInputError(self.last_error)
+        return JoyInputError(str(super()._reject(reason, text)))
 
-    def accept(
+    def accept(  # type: ignore[override]
         self, t_ns: int, axes: Sequence[float], buttons: Sequence[int]
     ) -> tuple[list[float], list[int]]:
         """(axes, buttons) of a good message stamped `t_ns` [ns]; raises JoyInputError
@@ -235,12 +227,5 @@ class JoyGate:
         for i, v in enumerate(values):
             if not -1.0 <= v <= 1.0:
                 raise self._reject("out_of_range", f"axis {i} = {v:g} outside [-1, 1]")
-        if self.last_ns is not None and stamp <= self.last_ns:
-            raise self._reject(
-                "out_of_order",
-                f"stamp {stamp * 1e-9:.6f} s is not after the last one, "
-                f"{self.last_ns * 1e-9:.6f} s",
-            )
-        self.last_ns = stamp
-        self.accepted += 1
+        self.take_stamp(stamp, None)
         return values, pressed

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Joy
@@ -30,83 +30,42 @@ from sinus_common.conversions import (
     stamp_ns,
     time_msg,
 )
-from sinus_common.joints import JOINT_NAMES
 from sinus_common.node import GraphNode, StartupError, run
-from sinus_common.safety import status_of_gates
-from sinus_master_input.console import (
-    DEFAULT_MOTION_SCALE,
-    DEFAULT_VELOCITY_LIMIT,
-    console_teleop,
-    script_position,
-    scripted_trajectory,
-)
+from sinus_master_input.console import console_teleop, script_position, scripted_trajectory
 from sinus_master_input.joy_mapping import JoyGate, JoyInputError, JoyIntegrator, JoyMapping
+from sinus_master_input.params import MasterConfig
+from sinus_master_input.status import ConsoleDiagnostics, console_statuses
 from sinus_master_input.teleop import TeleopState
 from sinus_robot_sim.kinematics import tip_pose
 
-INPUTS = ("script", "joy")
 JOY_TOPIC = "/joy"
-INPUT_STATUS = "master: input"
 
 
 class MasterNode(GraphNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("master", **kwargs)
-        self.input = self.declare("input", "script", f"Master input: one of {INPUTS}.")
-        trajectory = self.declare(
-            "trajectory",
-            "sinus_access",
-            "Scripted trajectory: sinus_access, multisine, steps or hold.",
-        )
-        duration_scale = self.declare(
-            "duration_scale",
-            1.0,
-            "Time scale of the scripted trajectory (2: twice as slow).",
-            low=0.1,
-            high=100.0,
-        )
-        seed = self.declare("seed", 0, "Seed of the multisine phases.", low=0, high=2**31 - 1)
-        self.rate_hz = self.declare(
-            "rate_hz", 500.0, "Setpoint rate in real-time mode [Hz].", low=1.0, high=5000.0
-        )
-        scale = self.declare(
-            "motion_scale",
-            list(DEFAULT_MOTION_SCALE),
-            "Slave increment per master increment, per joint.",
-        )
-        vlimit = self.declare(
-            "velocity_limit",
-            list(DEFAULT_VELOCITY_LIMIT),
-            "Setpoint velocity limit per joint [m/s, rad/s, rad/s, rad/s].",
-        )
-        self.diagnostics_every = self.declare(
-            "diagnostics_every",
-            500,
-            "Publish /diagnostics every N ticks (and on change).",
-            low=1,
-            high=1000000,
-        )
-        if self.input not in INPUTS:
-            raise StartupError(f"parameter input: '{self.input}' is not one of {INPUTS}")
+        self.config = config = self.declare_struct(MasterConfig)
+        self.input = config.input
+        self.rate_hz = config.rate_hz
         try:
             self.trajectory = scripted_trajectory(
-                trajectory, seed=int(seed), duration_scale=float(duration_scale)
+                config.trajectory, seed=config.seed, duration_scale=config.duration_scale
             )
             q0 = self.trajectory.sample(0.0)[0]
-            self.teleop = console_teleop(self.trajectory, float(self.rate_hz), scale, vlimit)
+            self.teleop = console_teleop(
+                self.trajectory, config.rate_hz, config.motion_scale, config.velocity_limit
+            )
         except (ValueError, TypeError) as exc:
             raise StartupError(str(exc)) from exc
         self.joy: JoyIntegrator | None = None
         self.joy_input: tuple[list[float], list[int]] = ([], [])
         mapping = JoyMapping()
         self.joy_gate = JoyGate(mapping, JOY_TOPIC)
-        self.input_level: int | None = None  # of the input status last published
         if self.input == "joy":
             self.joy = JoyIntegrator(mapping, q0)
             self.create_subscription(Joy, JOY_TOPIC, self.on_joy, 10)
-        self.ticks = 0
         self.prev_t: int | None = None
-        self.last_state: TeleopState | None = None
+        self.diagnostics = ConsoleDiagnostics(config.diagnostics_every)
 
         self.pub_js = self.counted_publisher(contract.MASTER_SETPOINT_JS, JointState)
         self.pub_cp = self.counted_publisher(contract.MASTER_SETPOINT_CP, PoseStamped)
@@ -116,9 +75,7 @@ class MasterNode(GraphNode):
         else:
             # Real time: the console starts when the orchestration says the graph is up.
             self.t0_ns = 0
-            self.timer = self.create_timer(
-                1.0 / float(self.rate_hz), self.on_timer, autostart=False
-            )
+            self.timer = self.create_timer(1.0 / config.rate_hz, self.on_timer, autostart=False)
             self.create_service(Trigger, contract.MASTER_START_SERVICE, self.on_start)
 
     def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -162,34 +119,14 @@ class MasterNode(GraphNode):
         out = self.teleop.step(master_q, clutch=clutch, operator_present=present)
         self.pub_js(joint_state(t_ns, out.q, out.qd))
         self.pub_cp(pose_stamped(t_ns, tip_pose(out.q), contract.BASE_FRAME))
-        self.ticks += 1
-        input_level = status_of_gates([self.joy_gate])[0]  # type: ignore[list-item]
-        if (
-            out.state != self.last_state
-            or input_level != self.input_level
-            or self.ticks % self.diagnostics_every == 0
-        ):
-            self.last_state = out.state
+        if self.diagnostics.due(out.state, self.joy_gate):
             self.publish_diagnostics(t_ns, out.state, out.message)
 
     def publish_diagnostics(self, t_ns: int, state: TeleopState, message: str) -> None:
-        level = DiagnosticStatus.OK if state == TeleopState.FOLLOWING else DiagnosticStatus.WARN
         array = DiagnosticArray()
         array.header.stamp = time_msg(t_ns)
-        for name in JOINT_NAMES:
-            array.status.append(
-                diagnostic_status(
-                    f"master: {name}",
-                    name,
-                    int(level[0]),
-                    message,
-                    {"state": state.name.lower(), "input": self.input},
-                )
-            )
-        level, text, values = status_of_gates([self.joy_gate])  # type: ignore[list-item]
-        self.input_level = level
-        values["input"] = self.input
-        array.status.append(diagnostic_status(INPUT_STATUS, self.get_name(), level, text, values))
+        for status in console_statuses(state, message, self.input, self.joy_gate, self.get_name()):
+            array.status.append(diagnostic_status(*status))
         self.pub_diag(array)
 
 

@@ -8,23 +8,21 @@ and its publishers replaced by lists (no DDS traffic, exact).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Joy
 
-from sinus_bringup import processes
 from sinus_common.conversions import time_msg
+from sinus_common.testing import build_node, capture
 from sinus_master_input.joy_mapping import JOY_REASONS, JoyGate, JoyInputError, JoyMapping
-from sinus_master_input.master_node import INPUT_STATUS, JOY_TOPIC, MasterNode
+from sinus_master_input.master_node import JOY_TOPIC, MasterNode
+from sinus_master_input.status import INPUT_STATUS
 
 MAPPING = JoyMapping()  # reads axes 0, 1, 3, 4 and buttons 4 (clutch), 5 (deadman)
 N_AXES, N_BUTTONS = 8, 11  # an Xbox pad under the Linux joy driver
@@ -125,28 +123,14 @@ def test_full_deflection_and_exact_limits_pass() -> None:
 # --- the node ---------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def context() -> Iterator[Any]:
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        with processes.isolated_domain() as domain_id:
-            ctx = rclpy.Context()
-            rclpy.init(context=ctx, domain_id=domain_id)
-            yield ctx
-            ctx.try_shutdown()
-
-
 class Console:
     """A master node on /joy whose publishers append to lists, ticked by hand (/clock)."""
 
     def __init__(self, context: Any) -> None:
-        overrides = [Parameter("use_sim_time", value=True), Parameter("input", value="joy")]
-        self.node = MasterNode(context=context, parameter_overrides=overrides)
+        self.node = build_node(MasterNode, context, use_sim_time=True, input="joy")
         self.setpoints: list[JointState] = []
         self.diagnostics: list[DiagnosticArray] = []
-        self.node.pub_js = self.setpoints.append
-        self.node.pub_cp = lambda _msg: None
-        self.node.pub_diag = self.diagnostics.append
+        capture(self.node, pub_js=self.setpoints, pub_cp=[], pub_diag=self.diagnostics)
         self.k = 0
 
     def joy(self, t_ns: int, axes: list, buttons: list) -> None:
@@ -173,9 +157,9 @@ class Console:
     "defect", ["nan axis", "inf axis", "axis above 1", "too few axes", "button 2", "same stamp"]
 )
 def test_a_bad_joy_message_is_dropped_counted_and_the_master_holds(
-    context: Any, defect: str
+    rclpy_context: Any, defect: str
 ) -> None:
-    console = Console(context)
+    console = Console(rclpy_context)
     console.joy(*pad(DT_NS, deflect=1.0))  # deadman held, deflecting at full speed
     console.tick(50)
     assert console.state() == "following"
@@ -209,8 +193,8 @@ def test_a_bad_joy_message_is_dropped_counted_and_the_master_holds(
     console.node.destroy_node()
 
 
-def test_the_input_status_is_on_every_master_array(context: Any) -> None:
-    console = Console(context)
+def test_the_input_status_is_on_every_master_array(rclpy_context: Any) -> None:
+    console = Console(rclpy_context)
     console.tick()  # no /joy yet: operator absent
     console.joy(*pad(DT_NS))
     console.tick()
