@@ -82,7 +82,39 @@ class ThresholdShape:
     cap: float = 1.0
 
 
-class ThresholdBank:
+class _Adaptive:
+    """Eq. 30's threshold on `minimum`, `env`, `integral`, `err_prev` (arrays of one
+    shape: (k, 4) for a bank, (4,) for one channel) with `dt` and `shape`."""
+
+    minimum: FloatArray
+    env: FloatArray
+    integral: FloatArray
+    err_prev: FloatArray
+    dt: float
+    shape: ThresholdShape
+
+    @property
+    def value(self) -> FloatArray:
+        """The threshold of every channel held, the shape of `minimum`."""
+        result: FloatArray = self.minimum * (1.0 + self.shape.gain * self.env)
+        return result
+
+    def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
+        """One step of every channel held: `magnitude` shaped as `minimum`, `frozen` per
+        joint (4,)."""
+        self.integral, self.err_prev, self.env = _adapted(
+            self.shape,
+            self.dt,
+            self.minimum,
+            self.env,
+            self.integral,
+            self.err_prev,
+            magnitude,
+            frozen,
+        )
+
+
+class ThresholdBank(_Adaptive):
     """Eq. 30 for several channels at once: row i of each array is channel i, (k, 4).
 
     The arithmetic is `SlidingThreshold`'s, element by element, so a bank of k channels
@@ -96,25 +128,6 @@ class ThresholdBank:
         self.env: FloatArray = np.zeros_like(self.minimum)
         self.integral: FloatArray = np.zeros_like(self.minimum)
         self.err_prev: FloatArray = np.zeros_like(self.minimum)
-
-    @property
-    def value(self) -> FloatArray:
-        """Every channel's threshold, (k, 4)."""
-        result: FloatArray = self.minimum * (1.0 + self.shape.gain * self.env)
-        return result
-
-    def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
-        """One step of every channel: `magnitude` (k, 4), `frozen` per joint (4,)."""
-        self.integral, self.err_prev, self.env = _adapted(
-            self.shape,
-            self.dt,
-            self.minimum,
-            self.env,
-            self.integral,
-            self.err_prev,
-            magnitude,
-            frozen,
-        )
 
 
 def _adapted(
@@ -148,7 +161,7 @@ def _row_property(name: str) -> property:
     return property(get, set_)
 
 
-class SlidingThreshold:
+class SlidingThreshold(_Adaptive):
     """One channel's eq. 30 threshold: row `row` of a `ThresholdBank` (its own if none).
 
     `minimum`, `env`, `integral` and `err_prev` read and write that row, so a channel's
@@ -174,24 +187,6 @@ class SlidingThreshold:
         self.minimum = np.asarray(minimum, dtype=float)
         self.dt = dt
         self.shape = shape
-
-    @property
-    def value(self) -> FloatArray:
-        result: FloatArray = self.minimum * (1.0 + self.shape.gain * self.env)
-        return result
-
-    def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
-        """One step of this channel alone (its row of the bank)."""
-        self.integral, self.err_prev, self.env = _adapted(
-            self.shape,
-            self.dt,
-            self.minimum,
-            self.env,
-            self.integral,
-            self.err_prev,
-            magnitude,
-            frozen,
-        )
 
 
 @dataclass(frozen=True)

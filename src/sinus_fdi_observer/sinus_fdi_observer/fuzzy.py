@@ -334,23 +334,35 @@ class MamdaniSystem:
     __call__ = evaluate
 
 
+def _evenly_system(
+    universes: tuple[tuple[Sequence[str], tuple[float, float]], ...],
+    rules: RuleTable,
+    overlap: float,
+    resolution: int,
+) -> MamdaniSystem:
+    """A system whose error, change and output sets are `GaussianSets.evenly` over their
+    (labels, universe), in that order."""
+    error, change, output = (
+        GaussianSets.evenly(labels, *universe, overlap=overlap) for labels, universe in universes
+    )
+    return MamdaniSystem(error, change, output, rules, resolution)
+
+
 def table3_system(overlap: float = 1.0, resolution: int = DEFAULT_RESOLUTION) -> MamdaniSystem:
     """The fuzzy ARX-Laguerre corrector f_fuzzy(e, de) of section 2.2 (Table 3)."""
-    return MamdaniSystem(
-        GaussianSets.evenly(TABLE3_LABELS, *TABLE3_ERROR_UNIVERSE, overlap=overlap),
-        GaussianSets.evenly(TABLE3_LABELS, *TABLE3_CHANGE_UNIVERSE, overlap=overlap),
-        GaussianSets.evenly(TABLE3_LABELS, *TABLE3_OUTPUT_UNIVERSE, overlap=overlap),
-        TABLE3,
-        resolution,
+    universes = (
+        (TABLE3_LABELS, TABLE3_ERROR_UNIVERSE),
+        (TABLE3_LABELS, TABLE3_CHANGE_UNIVERSE),
+        (TABLE3_LABELS, TABLE3_OUTPUT_UNIVERSE),
     )
+    return _evenly_system(universes, TABLE3, overlap, resolution)
 
 
 def table4_system(overlap: float = 1.0, resolution: int = DEFAULT_RESOLUTION) -> MamdaniSystem:
     """The online gain scale alpha_online(e, de) in [0.1, 2] of section 3.3 (Table 4)."""
-    return MamdaniSystem(
-        GaussianSets.evenly(TABLE4_INPUT_LABELS, *TABLE4_ERROR_UNIVERSE, overlap=overlap),
-        GaussianSets.evenly(TABLE4_INPUT_LABELS, *TABLE4_CHANGE_UNIVERSE, overlap=overlap),
-        GaussianSets.evenly(TABLE4_OUTPUT_LABELS, *TABLE4_OUTPUT_UNIVERSE, overlap=overlap),
-        TABLE4,
-        resolution,
+    universes = (
+        (TABLE4_INPUT_LABELS, TABLE4_ERROR_UNIVERSE),
+        (TABLE4_INPUT_LABELS, TABLE4_CHANGE_UNIVERSE),
+        (TABLE4_OUTPUT_LABELS, TABLE4_OUTPUT_UNIVERSE),
     )
+    return _evenly_system(universes, TABLE4, overlap, resolution)

@@ -14,14 +14,15 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_common.joints import JointLimits
+from sinus_master_input.teleop import DEFAULT_MOTION_SCALE as DEFAULT_MOTION_SCALE
 from sinus_master_input.teleop import TeleopConfig, TeleopProcessor
 from sinus_master_input.trajectories import Trajectory, make_trajectory
 
 FloatArray = npt.NDArray[np.float64]
 
-#: The master node's defaults (parameters motion_scale and velocity_limit) per joint
-#: [1] and [m/s, rad/s, rad/s, rad/s].
-DEFAULT_MOTION_SCALE: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+#: The console's defaults, per joint (the master node's parameters motion_scale and
+#: velocity_limit, `params.MasterConfig`): DEFAULT_MOTION_SCALE [1] is the teleoperation
+#: chain's (`teleop`), DEFAULT_VELOCITY_LIMIT [m/s, rad/s, rad/s, rad/s] the console's.
 DEFAULT_VELOCITY_LIMIT: tuple[float, ...] = (0.05, 4.0, 5.0, 3.0)
 
 

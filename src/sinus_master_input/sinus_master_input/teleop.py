@@ -32,11 +32,14 @@ import numpy.typing as npt
 from scipy import signal
 
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
-from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
+from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER, checked_joint_vector
 
 FloatArray = npt.NDArray[np.float64]
 #: A per-joint vector as accepted from callers (stored in the config as a tuple).
 JointVector = Sequence[float] | FloatArray
+#: Slave increment per master increment, per joint [1]: 1 passes the master's motion
+#: through (also the console's, `console.DEFAULT_MOTION_SCALE`).
+DEFAULT_MOTION_SCALE: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
 
 
 def _tuple4(value: JointVector, name: str) -> tuple[float, ...]:
@@ -66,7 +69,8 @@ class TeleopConfig:
     """
 
     rate_hz: float = 500.0
-    motion_scale: JointVector = (1.0, 1.0, 1.0, 1.0)
+    motion_scale: JointVector = DEFAULT_MOTION_SCALE
+    # The chain's own cautious default; the console's is console.DEFAULT_VELOCITY_LIMIT.
     velocity_limit: JointVector = (0.02, 2.5, 2.5, 2.5)
     lower: JointVector = JOINT_LOWER
     upper: JointVector = JOINT_UPPER
@@ -210,7 +214,7 @@ class TeleopProcessor:
         self.filter = TremorFilter(
             config.tremor_cutoff_hz, config.rate_hz, order=int(config.tremor_order)
         )
-        q0 = self._vector(initial_slave_q, "initial_slave_q")
+        q0 = checked_joint_vector(initial_slave_q, "initial_slave_q")
         # An encoder a hair outside the stops must not make every later setpoint illegal.
         self._setpoint = np.clip(q0, self._lower, self._upper)
         self._target = self._setpoint.copy()
@@ -220,15 +224,6 @@ class TeleopProcessor:
         self._delta = np.zeros(N_JOINTS)
         self._started = False
         self._state = TeleopState.OPERATOR_ABSENT
-
-    @staticmethod
-    def _vector(value: Sequence[float] | FloatArray, name: str) -> FloatArray:
-        arr = np.asarray(value, dtype=np.float64)
-        if arr.shape != (N_JOINTS,):
-            raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-        return arr
 
     @property
     def state(self) -> TeleopState:
@@ -247,8 +242,8 @@ class TeleopProcessor:
         slave_q: Sequence[float] | FloatArray | None = None,
     ) -> TeleopOutput:
         """Advance one control step; raises ValueError (state untouched) on a bad input."""
-        master = self._vector(master_q, "master_q")
-        measured = None if slave_q is None else self._vector(slave_q, "slave_q")
+        master = checked_joint_vector(master_q, "master_q")
+        measured = None if slave_q is None else checked_joint_vector(slave_q, "slave_q")
 
         if not self._started:
             # Start the filter at the first master sample so it does not ramp up from zero.

@@ -60,7 +60,7 @@ class Trajectory(Protocol):
         ...
 
 
-def _joint_vector(value: Sequence[float] | FloatArray, name: str) -> FloatArray:
+def checked_joint_vector(value: Sequence[float] | FloatArray, name: str) -> FloatArray:
     """A finite (4,) float copy of ``value``, or a ValueError naming ``name``."""
     arr = np.array(value, dtype=np.float64)
     if arr.shape != (N_JOINTS,):
@@ -118,7 +118,7 @@ class MinimumJerkSchedule:
     """
 
     def __init__(self, start: Sequence[float] | FloatArray, moves: Sequence[Move]) -> None:
-        self._q0 = _joint_vector(start, "start")
+        self._q0 = checked_joint_vector(start, "start")
         check_within_margin(self._q0, "start")
         ordered = sorted(moves, key=lambda m: (m.joint, m.t_start))
         last_target = self._q0.copy()
@@ -183,7 +183,7 @@ class Hold:
     def __init__(
         self, q: Sequence[float] | FloatArray = HOME_POSE, *, duration: float = 0.0
     ) -> None:
-        self._q = _joint_vector(q, "q")
+        self._q = checked_joint_vector(q, "q")
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be finite and >= 0, got {duration}")
         self._duration = float(duration)
@@ -248,7 +248,7 @@ class SinusAccess:
     ) -> None:
         if not (math.isfinite(duration_scale) and duration_scale > 0.0):
             raise ValueError(f"duration_scale must be positive, got {duration_scale}")
-        q_home = _joint_vector(home, "home")
+        q_home = checked_joint_vector(home, "home")
         targets = {
             "insert": insertion_depth,
             "rotate": rotation,
@@ -337,8 +337,8 @@ class MultiSine:
     ) -> None:
         if not (math.isfinite(duration_scale) and duration_scale > 0.0):
             raise ValueError(f"duration_scale must be positive, got {duration_scale}")
-        self._center = _joint_vector(center, "center")
-        amp = _joint_vector(amplitude, "amplitude")
+        self._center = checked_joint_vector(center, "center")
+        amp = checked_joint_vector(amplitude, "amplitude")
         if np.any(amp < 0.0):
             raise ValueError(f"amplitude must be >= 0, got {amp.tolist()}")
         check_within_margin(self._center - amp, "center - amplitude")
@@ -432,7 +432,7 @@ class Steps:
         initial_hold: float = 1.0,
         duration_scale: float = 1.0,
     ) -> None:
-        q0 = _joint_vector(start, "start")
+        q0 = checked_joint_vector(start, "start")
         if not (math.isfinite(duration_scale) and duration_scale > 0.0):
             raise ValueError(f"duration_scale must be positive, got {duration_scale}")
         if not (math.isfinite(ramp_duration) and ramp_duration > 0.0):
@@ -444,7 +444,7 @@ class Steps:
         if not (math.isfinite(initial_hold) and initial_hold >= 0.0):
             raise ValueError(f"initial_hold must be >= 0, got {initial_hold}")
         if targets is None:
-            step = _joint_vector(step_size, "step_size")
+            step = checked_joint_vector(step_size, "step_size")
             rows = []
             for j in range(N_JOINTS):
                 stepped = q0.copy()
