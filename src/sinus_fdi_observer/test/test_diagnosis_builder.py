@@ -47,10 +47,9 @@ def test_the_gates_hold_the_physical_range_and_the_clock_tolerance() -> None:
     np.testing.assert_array_equal(measured.physical.effort_max, input_range(nominal).effort_max)
 
 
+CORES = ("sinus_fdi_observer.params", "sinus_fdi_observer.status", "sinus_fdi_observer.builder")
+
+
 def test_the_struct_status_and_builder_modules_import_no_rclpy() -> None:
-    code = (
-        "import sys\n"
-        "import sinus_fdi_observer.params, sinus_fdi_observer.status, sinus_fdi_observer.builder\n"
-        "assert 'rclpy' not in sys.modules, 'rclpy imported'\n"
-    )
+    code = f"import sys, {', '.join(CORES)}; assert 'rclpy' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

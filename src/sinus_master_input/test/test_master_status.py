@@ -79,10 +79,9 @@ def test_the_arrays_go_out_on_a_change_and_every_n_ticks() -> None:
     assert not every.due(following, g)
 
 
+CORES = ("sinus_master_input.params", "sinus_master_input.status")
+
+
 def test_the_struct_and_status_modules_import_no_rclpy() -> None:
-    code = (
-        "import sys\n"
-        "import sinus_master_input.params, sinus_master_input.status\n"
-        "assert 'rclpy' not in sys.modules, 'rclpy imported'\n"
-    )
+    code = f"import sys, {', '.join(CORES)}; assert 'rclpy' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
