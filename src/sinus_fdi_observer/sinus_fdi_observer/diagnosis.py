@@ -400,6 +400,78 @@ class DiagnosisCore:
         r_torque = _sum(np.array(self.torque_window), axis=0) / len(self.torque_window)
         # Every threshold of this step (they adapt after the decision).
         th_torque, th_position, th_sensor_base, th_fault = self.thresholds.value
+        out_u, out_tau = self._observe(t_ns, y, v, tau_sensor, u_prev, r_torque, th_torque)
+
+        # Both fault estimates as changes from their baselines, rows O_u, O_tau.
+        faults = np.array((out_u.fault, out_tau.fault)) - self.baseline
+        fault_u, fault_tau = faults
+        th_sensor, th_fault_tau = self._input_widened(tau_sensor, th_sensor_base, th_fault)
+        # The channels' magnitudes (the bank's rows), also what the thresholds adapt on.
+        magnitude = np.empty((4, N_JOINTS))
+        abs_torque, abs_position, abs_sensor, abs_fault = magnitude
+        np.abs(r_torque, out=abs_torque)
+        np.abs(out_u.residual, out=abs_position)
+        np.abs(out_tau.residual, out=abs_sensor)
+        abs_fault_u, abs_fault_tau = np.abs(faults)
+        np.maximum(abs_fault_u, abs_fault_tau, out=abs_fault)
+        torque_flag = abs_torque >= th_torque
+        flags: npt.NDArray[np.int64] = (
+            FLAG_TORQUE * torque_flag
+            + FLAG_COMMAND * ((abs_position >= th_position) | (abs_fault_u >= th_fault))
+            + FLAG_SENSOR * ((abs_sensor >= th_sensor) | (abs_fault_tau >= th_fault_tau))
+        )
+        self._torque_events(t_ns, tau_sensor - u_prev, torque_flag, th_torque)
+        leap = (abs_position >= cfg.jump_factor * th_position) & (
+            abs_sensor >= cfg.jump_factor * th_sensor
+        )
+        self.reading_jump = leap & (self.flags_prev == 0)
+        self.flags_prev = flags
+        changed = self._decide(t_ns, flags)
+        self._adapt(magnitude, faults)
+
+        actuator_fault = fault_u
+        if cfg.observer == "ts_rflo":
+            actuator_fault = self._ts_fault_estimate(
+                fault_u,
+                fault_tau,
+                out_tau.residual,
+                r_torque,
+                th_sensor,
+                th_fault_tau,
+                self._encoder_identified(),
+            )
+        encoder_fault, position = self._sensor_estimates(y, out_u, fault_u, r_torque)
+        return DiagnosisStep(
+            t_ns=t_ns,
+            residual_position=out_u.residual,
+            residual_sensor=out_tau.residual,
+            residual_torque=r_torque,
+            threshold_position=th_position,
+            threshold_sensor=th_sensor,
+            threshold_torque=th_torque,
+            threshold_fault=th_fault,
+            position=position,
+            velocity=out_u.velocity,
+            actuator_fault=actuator_fault,
+            sensor_fault_estimate=fault_tau,
+            encoder_fault=encoder_fault,
+            torque_sensor_fault=self.torque_sensor_fault.copy(),
+            flags=flags,
+            verdicts=[vd.copy() for vd in self.verdicts],
+            changed=changed,
+        )
+
+    def _observe(
+        self,
+        t_ns: int,
+        y: FloatArray,
+        v: FloatArray,
+        tau_sensor: FloatArray,
+        u_prev: FloatArray,
+        r_torque: FloatArray,
+        th_torque: FloatArray,
+    ) -> tuple[ObserverOutput, ObserverOutput]:
+        """One step of O_u (driven by the command) and O_tau (by the torque sensor)."""
         # The T-S rules' torque input: the part of the torque channel that the fault
         # estimates do not explain yet (r_tau = actuator fault + torque-sensor error;
         # O_u estimates the first, O_tau minus the second).
@@ -437,10 +509,14 @@ class DiagnosisCore:
         else:
             out_u = self.obs_u.step(y_u, v, u_prev, torque_z, torque_raw_z)
             out_tau = self.obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
+        return out_u, out_tau
 
-        # Both fault estimates as changes from their baselines, rows O_u, O_tau.
-        faults = np.array((out_u.fault, out_tau.fault)) - self.baseline
-        fault_u, fault_tau = faults
+    def _input_widened(
+        self, tau_sensor: FloatArray, th_sensor_base: FloatArray, th_fault: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """O_tau's thresholds (output error, fault) widened by the recent torque-sensor
+        jumps (input_uncertainty over input_memory_s)."""
+        cfg = self.config
         if self.tau_prev is not None:
             self.torque_jump = np.maximum(
                 self.torque_jump * self._jump_decay, np.abs(tau_sensor - self.tau_prev)
@@ -448,23 +524,18 @@ class DiagnosisCore:
         self.tau_prev = tau_sensor
         th_sensor = th_sensor_base + cfg.input_uncertainty * self.input_gain * self.torque_jump
         th_fault_tau = th_fault + cfg.input_uncertainty * self.torque_jump
-        # The channels' magnitudes (the bank's rows), also what the thresholds adapt on.
-        magnitude = np.empty((4, N_JOINTS))
-        abs_torque, abs_position, abs_sensor, abs_fault = magnitude
-        np.abs(r_torque, out=abs_torque)
-        np.abs(out_u.residual, out=abs_position)
-        np.abs(out_tau.residual, out=abs_sensor)
-        abs_fault_u, abs_fault_tau = np.abs(faults)
-        np.maximum(abs_fault_u, abs_fault_tau, out=abs_fault)
-        torque_flag = abs_torque >= th_torque
-        flags: npt.NDArray[np.int64] = (
-            FLAG_TORQUE * torque_flag
-            + FLAG_COMMAND * ((abs_position >= th_position) | (abs_fault_u >= th_fault))
-            + FLAG_SENSOR * ((abs_sensor >= th_sensor) | (abs_fault_tau >= th_fault_tau))
-        )
-        # A torque-side event: the torque channel's flag rises or falls, or the raw channel
-        # jumps by more than its threshold in one step (a fault appearing or going).
-        raw = tau_sensor - u_prev
+        return th_sensor, th_fault_tau
+
+    def _torque_events(
+        self,
+        t_ns: int,
+        raw: FloatArray,
+        torque_flag: npt.NDArray[np.bool_],
+        th_torque: FloatArray,
+    ) -> None:
+        """A torque-side event: the torque channel's flag rises or falls, or the raw
+        channel `raw` jumps by more than its threshold in one step (a fault appearing or
+        going)."""
         jump = (
             np.abs(raw - self.raw_torque_prev) >= th_torque
             if self.raw_torque_prev is not None
@@ -475,13 +546,10 @@ class DiagnosisCore:
             (torque_flag != self.torque_flag_prev) | jump, t_ns, self.torque_event_ns
         )
         self.torque_flag_prev = torque_flag
-        leap = (abs_position >= cfg.jump_factor * th_position) & (
-            abs_sensor >= cfg.jump_factor * th_sensor
-        )
-        self.reading_jump = leap & (self.flags_prev == 0)
-        self.flags_prev = flags
-        changed = self._decide(t_ns, flags)
 
+    def _adapt(self, magnitude: FloatArray, faults: FloatArray) -> None:
+        """After the decision: the thresholds adapt and the fault baselines follow, both
+        frozen on the joints with a verdict."""
         frozen = np.array([vd.level != OK for vd in self.verdicts])
         self.thresholds.adapt(magnitude, frozen)
         # Baseline: a first-order filter (time constant baseline_s), an average while the
@@ -489,38 +557,6 @@ class DiagnosisCore:
         self.baseline_steps += 1
         a = 1.0 / min(self.baseline_steps, max(1.0, self.config.baseline_s / self.config.dt))
         self.baseline = np.where(frozen, self.baseline, self.baseline + a * faults)
-
-        actuator_fault = fault_u
-        if cfg.observer == "ts_rflo":
-            actuator_fault = self._ts_fault_estimate(
-                fault_u,
-                fault_tau,
-                out_tau.residual,
-                r_torque,
-                th_sensor,
-                th_fault_tau,
-                self._encoder_identified(),
-            )
-        encoder_fault, position = self._sensor_estimates(y, out_u, fault_u, r_torque)
-        return DiagnosisStep(
-            t_ns=t_ns,
-            residual_position=out_u.residual,
-            residual_sensor=out_tau.residual,
-            residual_torque=r_torque,
-            threshold_position=th_position,
-            threshold_sensor=th_sensor,
-            threshold_torque=th_torque,
-            threshold_fault=th_fault,
-            position=position,
-            velocity=out_u.velocity,
-            actuator_fault=actuator_fault,
-            sensor_fault_estimate=fault_tau,
-            encoder_fault=encoder_fault,
-            torque_sensor_fault=self.torque_sensor_fault.copy(),
-            flags=flags,
-            verdicts=[vd.copy() for vd in self.verdicts],
-            changed=changed,
-        )
 
     def _decide(self, t_ns: int, flags: npt.NDArray[np.int64]) -> bool:
         cfg = self.config

@@ -890,15 +890,9 @@ def _min_rows(splits: Sequence[SplitSegment], n_params: int, horizon: int) -> No
         )
 
 
-def identify(
-    segments: Sequence[Segment],
-    options: IdentifyOptions | None = None,
-    progress: Progress | None = None,
-) -> IdentificationResult:
-    """ARX, ARX-Laguerre and fuzzy ARX-Laguerre from healthy data (module doc)."""
-    opt = options or IdentifyOptions()
-    say = progress or (lambda _msg: None)
-    timings: dict[str, float] = {}
+def _usable_splits(segments: Sequence[Segment], opt: IdentifyOptions) -> list[SplitSegment]:
+    """The segments split into fit and held-out parts; IdentificationError when there
+    is too little data to fit the largest candidate or a command never moves."""
     splits = split_segments(segments, opt.validation_fraction, opt.skip, opt.warmup)
     if opt.validation_fraction <= 0.0:
         raise IdentificationError("validation fraction must be > 0 (the fits are held out)")
@@ -914,6 +908,39 @@ def identify(
     for j, name in enumerate(JOINT_NAMES):
         if max(float(np.ptp(sp.u[:, j])) for sp in splits) == 0.0:
             raise IdentificationError(f"the torque command of {name} is constant: no excitation")
+    return splits
+
+
+def _laguerre_orders(
+    splits: Sequence[SplitSegment], opt: IdentifyOptions, say: Progress
+) -> tuple[tuple[int, int], dict[tuple[int, int], float]]:
+    """The ARX-Laguerre orders (given, or the best candidate on a coarse pole search)
+    and the candidates' scores (empty when given)."""
+    lag_scores: dict[tuple[int, int], float] = {}
+    if opt.laguerre_orders is None:
+        say(f"ARX-Laguerre: choosing orders among {len(opt.laguerre_candidates)} candidates")
+        coarse = PoleSearch(
+            opt.search.pole_min, opt.search.pole_max, opt.search.grid, refine=False, thin=4
+        )
+        for orders in opt.laguerre_candidates:
+            crit = [
+                optimise_poles(splits, j, *orders, opt.horizon, coarse)[2] for j in range(N_JOINTS)
+            ]
+            lag_scores[orders] = float(np.mean(crit))
+        return _best_orders(lag_scores), lag_scores
+    return opt.laguerre_orders, lag_scores
+
+
+def identify(
+    segments: Sequence[Segment],
+    options: IdentifyOptions | None = None,
+    progress: Progress | None = None,
+) -> IdentificationResult:
+    """ARX, ARX-Laguerre and fuzzy ARX-Laguerre from healthy data (module doc)."""
+    opt = options or IdentifyOptions()
+    say = progress or (lambda _msg: None)
+    timings: dict[str, float] = {}
+    splits = _usable_splits(segments, opt)
 
     t0 = time.perf_counter()
     if opt.arx_orders is None:
@@ -927,20 +954,7 @@ def identify(
     say(f"ARX: na = {arx_orders[0]}, nb = {arx_orders[1]} ({timings['arx']:.1f} s)")
 
     t0 = time.perf_counter()
-    lag_scores: dict[tuple[int, int], float] = {}
-    if opt.laguerre_orders is None:
-        say(f"ARX-Laguerre: choosing orders among {len(opt.laguerre_candidates)} candidates")
-        coarse = PoleSearch(
-            opt.search.pole_min, opt.search.pole_max, opt.search.grid, refine=False, thin=4
-        )
-        for orders in opt.laguerre_candidates:
-            crit = [
-                optimise_poles(splits, j, *orders, opt.horizon, coarse)[2] for j in range(N_JOINTS)
-            ]
-            lag_scores[orders] = float(np.mean(crit))
-        lag_orders = _best_orders(lag_scores)
-    else:
-        lag_orders = opt.laguerre_orders
+    lag_orders, lag_scores = _laguerre_orders(splits, opt, say)
     say(f"ARX-Laguerre: na = {lag_orders[0]}, nb = {lag_orders[1]}; optimising the poles")
     lag_params, _ = fit_laguerre(splits, *lag_orders, opt.horizon, opt.search)
     lag = StateSpaceModel(lag_params)

@@ -22,7 +22,7 @@ import argparse
 import shlex
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ from sinus_fdi_observer.model import (
     DEFAULT_HORIZON,
     MODEL_KINDS,
     NRMSE_DEFINITION,
+    IdentifiedModel,
     LaguerreParams,
     fit_table,
     save_model,
@@ -236,27 +237,11 @@ def _poles_text(params: LaguerreParams) -> list[str]:
     ]
 
 
-def run(argv: Sequence[str]) -> int:
-    args = build_parser().parse_args(argv)
-    started = time.perf_counter()
-
-    def say(text: str) -> None:
-        if not args.quiet:
-            print(f"[identify] {text}", file=sys.stderr, flush=True)
-
-    if not 0.0 < args.validation_fraction < 1.0:
-        raise InputError(f"--validation-fraction {args.validation_fraction}: must lie in (0, 1)")
-    if args.horizon < 1:
-        raise InputError(f"--horizon {args.horizon}: must be >= 1")
-    if args.skip < 0.0:
-        raise InputError(f"--skip {args.skip}: must be >= 0")
-    orders = _parse_orders(args.orders)
-    for path in (*args.bags, *args.evaluate):
-        bag_directory(path)  # fail early on a missing bag
-
+def _read_training(bags: Sequence[Path], say: Callable[[str], None]) -> tuple[list[Segment], int]:
+    """The segments of every training bag and their common step [ns]."""
     segments: list[Segment] = []
     dt_ns = None
-    for path in args.bags:
+    for path in bags:
         segs, step = read_bag(path)
         if dt_ns is not None and step != dt_ns:
             raise InputError(f"{path}: step {step} ns differs from the first bag's {dt_ns} ns")
@@ -264,20 +249,19 @@ def run(argv: Sequence[str]) -> int:
         segments.extend(segs)
         say(f"read {path}: {sum(len(s) for s in segs)} samples, step {step / 1e6:g} ms")
     assert dt_ns is not None
-    dt = dt_ns / 1e9
-    options = IdentifyOptions(
-        dt=dt,
-        validation_fraction=args.validation_fraction,
-        skip_s=args.skip,
-        horizon=args.horizon,
-        arx_orders=orders.get("arx"),
-        laguerre_orders=orders.get("laguerre"),
-    )
-    result = identify(segments, options, say)
-    model = result.model
+    return segments, dt_ns
 
+
+def _transfer(
+    bags: Sequence[Path],
+    model: IdentifiedModel,
+    options: IdentifyOptions,
+    dt_ns: int,
+    say: Callable[[str], None],
+) -> list[dict[str, Any]]:
+    """The model's fits on each evaluation bag (validation block "transfer")."""
     transfer = []
-    for path in args.evaluate:
+    for path in bags:
         segs, step = read_bag(path)
         if step != dt_ns:
             raise InputError(f"{path}: step {step} ns differs from the training bags' {dt_ns} ns")
@@ -285,28 +269,18 @@ def run(argv: Sequence[str]) -> int:
         if not splits:
             raise InputError(f"{path}: too few samples to evaluate on")
         say(f"evaluating on {path}")
-        block = {"bag": str(path), **fit_block(evaluate_all(model, splits, args.horizon))}
+        block = {"bag": str(path), **fit_block(evaluate_all(model, splits, options.horizon))}
         transfer.append(block)
-    model.validation["transfer"] = transfer
+    return transfer
 
-    gains = {kind: getattr(model, kind).input_gain() for kind in ("arx", "arx_laguerre")}
-    model.meta.update(
-        {
-            "command": "python -m sinus_fdi_observer.identify " + shlex.join(argv),
-            "source_bags": [str(p) for p in args.bags],
-            "source_runs": [run_description(p) for p in args.bags],
-            "transfer_runs": [run_description(p) for p in args.evaluate],
-            "source_samples": [len(s) for s in segments],
-            "transfer_bags": [str(p) for p in args.evaluate],
-            "input_gain_k2": {
-                kind: {n: float(g[j]) for j, n in enumerate(JOINT_NAMES)}
-                for kind, g in gains.items()
-            },
-        }
-    )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_model(model, args.out)
 
+def _print_summary(
+    model: IdentifiedModel,
+    gains: dict[str, Any],
+    args: argparse.Namespace,
+    transfer: list[dict[str, Any]],
+) -> None:
+    """What was identified, on stdout: orders, poles, alpha_F, input gains, fits."""
     arx = model.arx.params
     lag = model.arx_laguerre.params
     assert isinstance(lag, LaguerreParams)
@@ -337,6 +311,61 @@ def run(argv: Sequence[str]) -> int:
     for block in transfer:
         print(f"transfer to {block['bag']} ({block['samples']} samples):")
         print(fit_table(block))
+
+
+def run(argv: Sequence[str]) -> int:
+    args = build_parser().parse_args(argv)
+    started = time.perf_counter()
+
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(f"[identify] {text}", file=sys.stderr, flush=True)
+
+    if not 0.0 < args.validation_fraction < 1.0:
+        raise InputError(f"--validation-fraction {args.validation_fraction}: must lie in (0, 1)")
+    if args.horizon < 1:
+        raise InputError(f"--horizon {args.horizon}: must be >= 1")
+    if args.skip < 0.0:
+        raise InputError(f"--skip {args.skip}: must be >= 0")
+    orders = _parse_orders(args.orders)
+    for path in (*args.bags, *args.evaluate):
+        bag_directory(path)  # fail early on a missing bag
+
+    segments, dt_ns = _read_training(args.bags, say)
+    dt = dt_ns / 1e9
+    options = IdentifyOptions(
+        dt=dt,
+        validation_fraction=args.validation_fraction,
+        skip_s=args.skip,
+        horizon=args.horizon,
+        arx_orders=orders.get("arx"),
+        laguerre_orders=orders.get("laguerre"),
+    )
+    result = identify(segments, options, say)
+    model = result.model
+
+    transfer = _transfer(args.evaluate, model, options, dt_ns, say)
+    model.validation["transfer"] = transfer
+
+    gains = {kind: getattr(model, kind).input_gain() for kind in ("arx", "arx_laguerre")}
+    model.meta.update(
+        {
+            "command": "python -m sinus_fdi_observer.identify " + shlex.join(argv),
+            "source_bags": [str(p) for p in args.bags],
+            "source_runs": [run_description(p) for p in args.bags],
+            "transfer_runs": [run_description(p) for p in args.evaluate],
+            "source_samples": [len(s) for s in segments],
+            "transfer_bags": [str(p) for p in args.evaluate],
+            "input_gain_k2": {
+                kind: {n: float(g[j]) for j, n in enumerate(JOINT_NAMES)}
+                for kind, g in gains.items()
+            },
+        }
+    )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    save_model(model, args.out)
+
+    _print_summary(model, gains, args, transfer)
     print(f"wrote {args.out} ({time.perf_counter() - started:.1f} s)")
     return 0
 
