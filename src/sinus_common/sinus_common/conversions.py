@@ -1,6 +1,7 @@
 """Conversions between the cores' numpy arrays and the graph's standard messages.
 
-The one place where messages are built and read, so every node speaks the same units and
+The one place where messages are built (reading them is `sinus_common.reading`, which
+needs no message package), so every node speaks the same units and
 joint order (SI, REP 103; JOINT_NAMES order).
 """
 
@@ -16,18 +17,12 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sinus_common.joints import JOINT_NAMES
-
-NS_PER_S = 1_000_000_000
+from sinus_common.reading import NS_PER_S
 
 
 def time_msg(t_ns: int) -> Time:
     """A builtin_interfaces/Time from integer nanoseconds."""
     return Time(sec=t_ns // NS_PER_S, nanosec=t_ns % NS_PER_S)
-
-
-def stamp_ns(stamp: Time) -> int:
-    """Integer nanoseconds of a builtin_interfaces/Time."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def joint_state(
@@ -49,31 +44,6 @@ def joint_state(
     if effort is not None:
         msg.effort = [float(v) for v in effort]
     return msg
-
-
-class MessageError(ValueError):
-    """A received message that cannot be used; the text says what is wrong and where."""
-
-
-def joint_vector(msg: JointState, channel: str, topic: str) -> np.ndarray:
-    """One channel of a JointState as a (4,) array in JOINT_NAMES order.
-
-    Raises MessageError when the names, the length or the values are unusable.
-    """
-    names = list(msg.name)
-    values = list(getattr(msg, channel))
-    if len(values) != len(JOINT_NAMES):
-        raise MessageError(
-            f"{topic}: {channel} has {len(values)} values, expected {len(JOINT_NAMES)}"
-        )
-    if names != list(JOINT_NAMES):
-        if sorted(names) != sorted(JOINT_NAMES):
-            raise MessageError(f"{topic}: joint names {names} are not {list(JOINT_NAMES)}")
-        values = [values[names.index(n)] for n in JOINT_NAMES]
-    out = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(out)):
-        raise MessageError(f"{topic}: {channel} holds a non-finite value: {values}")
-    return out
 
 
 def pose_stamped(t_ns: int, pose: np.ndarray, frame_id: str) -> PoseStamped:

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from sinus_common.conversions import MessageError, joint_vector, stamp_ns
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.reading import MessageError, joint_vector, stamp_ns
 
 FloatArray = npt.NDArray[np.float64]
 

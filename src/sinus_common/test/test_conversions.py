@@ -4,15 +4,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from sinus_common.conversions import (
-    MessageError,
-    joint_state,
-    joint_vector,
-    pose_stamped,
-    rotation_to_quaternion,
-    stamp_ns,
-    time_msg,
-)
+from sinus_common.conversions import joint_state, pose_stamped, rotation_to_quaternion, time_msg
+from sinus_common.reading import MessageError, joint_vector, stamp_ns
 
 
 def rot_z(a: float) -> np.ndarray:

@@ -12,9 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 
-from sinus_common.conversions import MessageError, joint_state
+from sinus_common.conversions import joint_state
 from sinus_common.gates import REASONS, InputGate, PhysicalRange, counts
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.reading import MessageError
 
 LOWER = [0.0, -math.pi, 0.0, 0.0]
 UPPER = [0.04, math.pi, 1.5 * math.pi, math.pi / 3]

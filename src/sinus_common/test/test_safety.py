@@ -8,9 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 
-from sinus_common.conversions import MessageError, time_msg
+from sinus_common.conversions import time_msg
 from sinus_common.gates import InputGate
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.reading import MessageError
 from sinus_common.safety import (
     ERROR,
     OK,

@@ -33,15 +33,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 
 from sinus_common import contract
-from sinus_common.conversions import (
-    MessageError,
-    diagnostic_status,
-    joint_state,
-    stamp_ns,
-    time_msg,
-)
+from sinus_common.conversions import diagnostic_status, joint_state, time_msg
 from sinus_common.joints import ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.reading import MessageError, stamp_ns
 from sinus_fdi_observer.builder import build_diagnosis_core, input_gates, nominal_plant
 from sinus_fdi_observer.diagnosis import DiagnosisStep
 from sinus_fdi_observer.model import ModelError

@@ -20,8 +20,9 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from sinus_common import contract
-from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.conversions import joint_state
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.reading import stamp_ns
 from sinus_common.testing import build_node, capture
 from sinus_fdi_observer.diagnosis_node import DiagnosisNode
 from sinus_fdi_observer.status import INPUT_STATUS

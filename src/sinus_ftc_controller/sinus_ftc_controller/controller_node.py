@@ -76,16 +76,11 @@ from rclpy.clock_type import ClockType
 from sensor_msgs.msg import JointState
 
 from sinus_common import contract
-from sinus_common.conversions import (
-    MessageError,
-    diagnostic_status,
-    joint_state,
-    stamp_ns,
-    time_msg,
-)
+from sinus_common.conversions import diagnostic_status, joint_state, time_msg
 from sinus_common.gates import InputGate
 from sinus_common.joints import JOINT_NAMES, N_JOINTS, ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.reading import MessageError, stamp_ns
 from sinus_common.safety import (
     ERROR,
     OK,

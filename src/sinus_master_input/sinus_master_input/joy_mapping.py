@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from sinus_common.conversions import MessageError
 from sinus_common.gates import InputGate
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
+from sinus_common.reading import MessageError
 from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
 FloatArray = npt.NDArray[np.float64]

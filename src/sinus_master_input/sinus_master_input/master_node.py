@@ -23,14 +23,9 @@ from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import Trigger
 
 from sinus_common import contract
-from sinus_common.conversions import (
-    diagnostic_status,
-    joint_state,
-    pose_stamped,
-    stamp_ns,
-    time_msg,
-)
+from sinus_common.conversions import diagnostic_status, joint_state, pose_stamped, time_msg
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.reading import stamp_ns
 from sinus_master_input.console import console_teleop, script_position, scripted_trajectory
 from sinus_master_input.joy_mapping import JoyGate, JoyInputError, JoyIntegrator, JoyMapping
 from sinus_master_input.params import MasterConfig

@@ -44,15 +44,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
 
 from sinus_common import contract
-from sinus_common.conversions import (
-    NS_PER_S,
-    MessageError,
-    diagnostic_status,
-    time_msg,
-)
+from sinus_common.conversions import diagnostic_status, time_msg
 from sinus_common.gates import FloatArray, InputGate
 from sinus_common.joints import JOINT_NAMES, ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.reading import NS_PER_S, MessageError
 from sinus_common.safety import (
     SequenceGuard,
     only_expected,

@@ -64,17 +64,16 @@ from visualization_msgs.msg import MarkerArray
 
 from sinus_common import contract, safety
 from sinus_common.conversions import (
-    MessageError,
     backbone_markers,
     diagnostic_status,
     joint_state,
     pose_stamped,
-    stamp_ns,
     time_msg,
 )
 from sinus_common.gates import InputGate, counts
 from sinus_common.joints import N_JOINTS, ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.reading import MessageError, stamp_ns
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.kinematics import joint_frames, tip_pose
 from sinus_robot_sim.ranges import input_range

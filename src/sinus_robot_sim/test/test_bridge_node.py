@@ -24,8 +24,9 @@ from sensor_msgs.msg import JointState
 
 from sinus_bringup import processes
 from sinus_common import contract
-from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.conversions import joint_state
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.reading import stamp_ns
 from sinus_robot_sim.bridge_node import BridgeNode
 
 CATALOGUE = Path(__file__).resolve().parents[1] / "config" / "scenarios"

@@ -23,8 +23,9 @@ from sensor_msgs.msg import JointState
 
 from sinus_bringup import fdi_score, processes
 from sinus_common import contract
-from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.conversions import joint_state
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.reading import stamp_ns
 from sinus_robot_sim.bridge_node import BridgeNode
 
 DT = 2_000_000  # 500 Hz lock-step stamps [ns]

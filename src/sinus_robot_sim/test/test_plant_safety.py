@@ -26,7 +26,8 @@ from std_srvs.srv import Trigger
 
 from sinus_bringup import processes
 from sinus_common import contract
-from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.conversions import joint_state
+from sinus_common.reading import stamp_ns
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.plant_node import (
     COMMANDS_STATUS,
