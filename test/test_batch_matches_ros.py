@@ -1,6 +1,6 @@
 """The batch engine computes what the lock-step graph computes: one short graph run per
 control law family, the same scenario, controller, observer and seed in the batch engine,
-compared stream by stream (sinus_bringup.batch.compare_with_bag)."""
+compared stream by stream (sinus_bringup.engine.compare.compare_with_bag)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 from conftest import SEED, finished_run
 
-from sinus_bringup import batch
+from sinus_bringup.engine import batch
+from sinus_bringup.engine.compare import compare_with_bag
 
 SCENARIO = "actuator_sensor"  # both faults from 1 s: detection, identification, estimates
 OBSERVER = "ts_rflo"
@@ -29,7 +30,7 @@ def graph_and_batch(
         *("--duration", str(DURATION_S), "--seed", str(SEED)),
     )
     result = batch.run(SCENARIO, controller, OBSERVER, SEED, DURATION_S)
-    return summary, result, batch.compare_with_bag(result, out / "bag")
+    return summary, result, compare_with_bag(result, out / "bag")
 
 
 def test_every_stream_matches_the_graph(

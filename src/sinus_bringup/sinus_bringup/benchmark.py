@@ -33,7 +33,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from sinus_bringup import batch, perf, reliability, scenario_files
+from sinus_bringup import perf, reliability, scenario_files
+from sinus_bringup.engine import batch
 from sinus_bringup.fdi_score import (
     Recording,
     estimates_from_steps,

@@ -628,71 +628,30 @@ def measure_realtime(
 def measure_core(steps: int, *, seed: int = 0, rate_hz: float = 500.0) -> dict[str, Any]:
     """Median cost of one diagnosis core step plus one adaptive OFLC step, in-process.
 
-    A closed loop as the graph runs it (perturbed plant of `seed`, sensor noise, the
-    sinus-access manoeuvre as setpoint, the core's estimates fed to the controller), the
-    plant's own step not timed.
+    The batch engine's lock-step step (`engine.step.TimedRing`: the perturbed plant of
+    `seed`, sensor noise, the sinus-access manoeuvre of scenario normal as setpoint, the
+    core's estimates fed to the controller), its diagnosis and controller parts timed,
+    the rest of the ring (plant, bridge, master) not.
     """
-    from sinus_fdi_observer.model import load_model
-    from sinus_fdi_observer.pipeline import build_core
-    from sinus_fdi_observer.settings import default_settings_path
-    from sinus_ftc_controller.oflc import AdaptiveFuzzyOflc, default_flc_config
-    from sinus_master_input.trajectories import make_trajectory
-    from sinus_robot_sim.dynamics import SlavePlant, load_plant_params, perturbed
-    from sinus_robot_sim.plant_noise import SensorNoise
-    from sinus_robot_sim.slave import default_plant_file
+    from sinus_bringup import scenario_files
+    from sinus_bringup.engine import nodes
+    from sinus_bringup.engine.step import TimedRing
 
     load_before = _load()
-    nominal = load_plant_params(default_plant_file())
-    param_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
-    plant = SlavePlant(
-        perturbed(nominal, np.random.default_rng(param_seq), 0.15),
-        np.array([0.002, 0.0, 0.05, 0.9]),
+    ring = nodes.build_ring(
+        scenario_files.load("normal"),
+        "adaptive",
+        "ts_rflo",
+        seed,
+        rate_hz,
+        steps / rate_hz,
+        nodes.node_parameters(),
+        ring=TimedRing,
     )
-    noise = SensorNoise(  # the plant node's defaults
-        np.random.default_rng(noise_seq),
-        np.array([2.0e-6, 2.0e-4, 2.0e-4, 2.0e-4]),
-        np.array([1.0e-4, 1.0e-5, 1.0e-5, 1.0e-5]),
-    )
-    trajectory = make_trajectory("sinus_access")
-    core = build_core("ts_rflo", default_settings_path(), None, nominal, identified=load_model())
-    law = AdaptiveFuzzyOflc(default_flc_config(nominal.max_torque), nominal)
-    dt = 1.0 / rate_hz
-    dt_ns = round(1e9 * dt)
-    tau = np.zeros(4)
-    command_prev: FloatArray | None = None
-    setpoint_velocity_prev: FloatArray | None = None
-    observer_ns: list[int] = []
-    controller_ns: list[int] = []
-    cpu_ns: list[int] = []
-    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    assert isinstance(ring, TimedRing)
     for k in range(steps):
-        y, v, torque = noise.measure(plant.q, plant.qd, tau)
-        q_d, qd_d, _ = trajectory.sample(k * dt)
-        qdd_d = (
-            np.zeros(4) if setpoint_velocity_prev is None else (qd_d - setpoint_velocity_prev) / dt
-        )
-        setpoint_velocity_prev = qd_d
-        u = torque if command_prev is None else command_prev
-        c0 = cpu()
-        t0 = clock()
-        step = core.step(k * dt_ns, y, v, torque, u)
-        t1 = clock()
-        tau = law.step(
-            y,
-            v,
-            q_d,
-            qd_d,
-            qdd_d,
-            0.0 if k == 0 else dt,
-            actuator_fault=step.actuator_fault,
-            encoder_fault=step.encoder_fault,
-        )
-        t2 = clock()
-        cpu_ns.append(cpu() - c0)
-        observer_ns.append(t1 - t0)
-        controller_ns.append(t2 - t1)
-        command_prev = tau
-        plant.step(tau, dt)
+        ring.step(k)
+    observer_ns, controller_ns, cpu_ns = ring.observer_ns, ring.controller_ns, ring.cpu_ns
     total = np.asarray(observer_ns) + np.asarray(controller_ns)
     return {
         "core_step_us": float(np.median(total)) * 1e-3,
@@ -955,7 +914,8 @@ def measure_batch(
     lock-step graph run against the engine's run of the same scenario and seed."""
     import shutil
 
-    from sinus_bringup import batch
+    from sinus_bringup.engine import batch
+    from sinus_bringup.engine.compare import compare_with_bag
     from sinus_bringup.scenario import RunOptions, run_scenario
 
     specs = [
@@ -994,7 +954,7 @@ def measure_batch(
         )
     )
     engine = batch.run("actuator_sensor", "adaptive", "ts_rflo", 0, match_duration_s)
-    compared = batch.compare_with_bag(engine, run_dir / "bag")
+    compared = compare_with_bag(engine, run_dir / "bag")
     diff = float(compared["max_abs_diff_all"])
     matches = diff <= 1e-9 and bool(compared["diagnosis"]["equal"])
     return {

@@ -15,7 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sinus_bringup import batch, benchmark
+import sinus_bringup.batch as command
+from sinus_bringup import benchmark
+from sinus_bringup.engine import batch, nodes
 from sinus_common.joints import N_JOINTS
 from sinus_fdi_observer.pipeline import replay
 from sinus_robot_sim.dynamics import load_plant_params
@@ -97,7 +99,7 @@ def test_the_diagnosis_pairs_each_measurement_with_the_previous_command(
     measurements and commands (the benchmark's pairing), and the first step's command is
     the torque reading (the torque channel starts at zero)."""
     a = fault_run.arrays
-    core = batch._diagnosis_core("ts_rflo", batch.DIAGNOSIS_DEFAULTS)
+    core = nodes.diagnosis_core("ts_rflo", nodes.DIAGNOSIS_DEFAULTS)
     rec = fault_run.recording()
     steps = replay(
         core, rec.stamps, rec.measured, rec.measured_velocity, rec.measured_effort, rec.commands
@@ -194,7 +196,7 @@ def _mean_command(result: batch.BatchResult) -> float:
 
 def test_cli_writes_the_summary_and_the_arrays(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    code = batch.main(
+    code = command.main(
         ["--scenario", "actuator", "--controller", "flc", "--duration", "0.04", "--out", str(out)]
     )
     assert code == 0
@@ -202,7 +204,7 @@ def test_cli_writes_the_summary_and_the_arrays(tmp_path: Path) -> None:
     assert summary["engine"] == "batch" and summary["steps"] == 20
     assert np.load(out / "arrays.npz")["stamps"].size == 21
     many = tmp_path / "mc"
-    code = batch.main(
+    code = command.main(
         [
             *("--scenario", "normal", "--seeds", "2", "--seed", "3", "--jobs", "1"),
             *("--duration", "0.02", "--out", str(many)),
@@ -212,7 +214,7 @@ def test_cli_writes_the_summary_and_the_arrays(tmp_path: Path) -> None:
     report = json.loads((many / "runs.json").read_text())
     assert report["seeds"] == [3, 4] and len(report["runs"]) == 2
     assert (many / "seed4" / "summary.json").is_file()
-    assert batch.main(["--scenario", "no_such", "--out", str(tmp_path / "x")]) == 2
+    assert command.main(["--scenario", "no_such", "--out", str(tmp_path / "x")]) == 2
 
 
 def _args(tmp_path: Path, **values: Any) -> argparse.Namespace:

@@ -1,14 +1,15 @@
 """Building a diagnosis core from files, pairing measurements with commands, and replay.
 
-The node and the offline replay (benchmarks, re-analysis of bags) share `StepPairer` and
-`build_core`, so an observer scored offline on recorded inputs computes exactly what it
-would have computed in the graph.
+The node, the offline replay (benchmarks, re-analysis of bags) and the batch engine share
+`build_core` and one pairing rule (`paired_command`, applied by `StepPairer` in the node
+and the engine, by `replay` offline), so an observer scored offline on recorded inputs
+computes exactly what it would have computed in the graph.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,20 +66,45 @@ class Measurement:
     effort: FloatArray
 
 
-class StepPairer:
-    """Releases each measurement with the command that led to it, in stamp order.
+def paired_command(
+    prev_stamp: int | None,
+    effort: FloatArray,
+    commands: Mapping[int, FloatArray],
+    latest_before: Callable[[int], int | None],
+) -> FloatArray:
+    """The command that led to a measurement: the pairing rule of the node (`StepPairer`),
+    the offline replay (`replay`) and the batch engine (through `StepPairer`).
 
     In lock-step the command that drove the plant to the state stamped t(k) is the one
-    stamped t(k-1) (the controller's answer to the previous state); a measurement waits
-    for it. The first measurement has no command before it: the torque sensor's reading
-    stands in (the torque channel starts at zero). With ``wait=False`` (real time) the
-    latest command received so far is used at once.
+    stamped t(k-1) = `prev_stamp` (the controller's answer to the previous state). The
+    first measurement (`prev_stamp` None) has no command before it: its own torque
+    sensor reading `effort` stands in (the torque channel starts at zero). Without the
+    command stamped `prev_stamp` in `commands`, the latest one stamped before it stands
+    in (`latest_before(prev_stamp)`: its stamp, None if there is none), else `effort`.
+    """
+    if prev_stamp is None:
+        return effort
+    exact = commands.get(prev_stamp)
+    if exact is not None:
+        return exact
+    earlier = latest_before(prev_stamp)
+    return effort if earlier is None else commands[earlier]
+
+
+class StepPairer:
+    """Releases each measurement with the command that led to it (`paired_command`), in
+    stamp order.
+
+    A measurement waits for the command stamped at the one before it (lock-step). With
+    ``wait=False`` (real time) the latest command received so far is used at once
+    instead.
 
     A command newer than the awaited one means the awaited one will never come (commands
     arrive in order): a node started late, whose transient-local history of commands
     begins after that of the measurements, or a lost message. Then the latest command
     stamped before stands in (the torque sensor's reading if there is none), as in
-    `replay`, so the node goes on instead of waiting for ever.
+    `replay`, so the node goes on instead of waiting for ever. Commands stamped before
+    the previous measurement's predecessor are forgotten.
     """
 
     def __init__(self, *, wait: bool = True) -> None:
@@ -95,19 +121,24 @@ class StepPairer:
     def add_measurement(self, m: Measurement) -> None:
         self.pending.append(m)
 
+    def _latest_before(self, t_ns: int) -> int | None:
+        return max((k for k in self.commands if k < t_ns), default=None)
+
+    def _command_for(self, m: Measurement) -> FloatArray | None:
+        """The command to pair `m` with now, None to wait for it."""
+        prev = self.prev_stamp
+        if prev is not None and prev not in self.commands:
+            if not self.wait and self.latest_command is not None:
+                return self.latest_command  # real time: the latest so far
+            if not (self.commands and max(self.commands) > prev):
+                return None  # the awaited command may still come
+        return paired_command(prev, m.effort, self.commands, self._latest_before)
+
     def ready(self) -> Iterator[tuple[Measurement, FloatArray]]:
         while self.pending:
             m = self.pending[0]
-            if self.prev_stamp is None:
-                u = m.effort
-            elif self.prev_stamp in self.commands:
-                u = self.commands[self.prev_stamp]
-            elif not self.wait and self.latest_command is not None:
-                u = self.latest_command
-            elif self.commands and max(self.commands) > self.prev_stamp:
-                earlier = [k for k in self.commands if k < self.prev_stamp]
-                u = self.commands[max(earlier)] if earlier else m.effort
-            else:
+            u = self._command_for(m)
+            if u is None:
                 return
             self.pending.pop(0)
             for old in [
@@ -128,24 +159,21 @@ def replay(
 ) -> list[DiagnosisStep]:
     """Run `core` over a recorded run: measurements (T,4) stamped `stamps`, commands by stamp.
 
-    Each measurement is paired as the node pairs it (`StepPairer`): with the command
+    Each measurement is paired as the node pairs it (`paired_command`): with the command
     stamped at the previous measurement, the torque sensor's reading for the first one.
     A recording can lack that command (a real-time run answers only some states, a
     damaged bag loses some): then the latest command stamped before stands in, as the
     real-time node would have used it, and every measurement is processed.
     """
     by_stamp = np.array(sorted(commands), dtype=np.int64)
+
+    def latest_before(t_ns: int) -> int | None:
+        i = int(np.searchsorted(by_stamp, t_ns, side="right")) - 1
+        return int(by_stamp[i]) if i >= 0 else None
+
     out: list[DiagnosisStep] = []
     for k, t in enumerate(stamps):
-        if k == 0:
-            u = effort[0]
-        else:
-            prev = int(stamps[k - 1])
-            exact = commands.get(prev)
-            if exact is not None:
-                u = exact
-            else:
-                i = int(np.searchsorted(by_stamp, prev, side="right")) - 1
-                u = commands[int(by_stamp[i])] if i >= 0 else effort[k]
+        prev = None if k == 0 else int(stamps[k - 1])
+        u = paired_command(prev, effort[k], commands, latest_before)
         out.append(core.step(int(t), position[k], velocity[k], effort[k], u))
     return out

@@ -689,7 +689,7 @@ def test_real_time_reordered_setpoint_is_a_link_fault_not_bad_input(context: Any
 def test_node_with_nothing_wrong_computes_what_the_batch_engine_does(context: Any) -> None:
     """The gates, watchdogs and hold leave a healthy lock-step run's commands bit for bit
     what the batch engine computes (which test_batch_matches_ros holds to the graph)."""
-    batch = pytest.importorskip("sinus_bringup.batch")
+    batch = pytest.importorskip("sinus_bringup.engine.batch")
     from sinus_bringup import scenario_files
     from sinus_common.conversions import joint_state
 

@@ -176,9 +176,10 @@ def test_the_orchestration_stops_on_a_bad_link_with_one_line(tmp_path: Path) -> 
 
 def test_the_batch_engine_refuses_a_link_scenario(capsys: pytest.CaptureFixture[str]) -> None:
     from sinus_bringup import batch, scenario_files
+    from sinus_bringup.engine.batch import run
 
     with pytest.raises(scenario_files.ScenarioError, match=r"link: the batch engine does not"):
-        batch.run(str(CATALOGUE / "link_drop.yaml"))
+        run(str(CATALOGUE / "link_drop.yaml"))
     assert batch.main(["--scenario", "link_delay", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "link_delay.yaml: link:" in err[0]
