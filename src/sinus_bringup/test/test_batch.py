@@ -9,17 +9,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 import sinus_bringup.batch as command
-from sinus_bringup import benchmark
+from sinus_bringup import benchmark, perf, scenario_files
 from sinus_bringup.engine import batch, nodes
+from sinus_bringup.engine.step import Ring, StepRecord, TimedRing
 from sinus_common.joints import N_JOINTS
-from sinus_fdi_observer.pipeline import replay
+from sinus_fdi_observer.diagnosis import DiagnosisStep
+from sinus_fdi_observer.pipeline import Measurement, replay
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.kinematics import tip_pose
 from sinus_robot_sim.slave import default_plant_path, seeded_slave
@@ -244,3 +248,55 @@ def test_benchmark_ftc_batch_runs_give_the_tip_error_of_each_run(tmp_path: Path)
     alone = batch.run("normal", "adaptive", "ts_rflo", seed=0, duration_s=0.04)
     np.testing.assert_array_equal(errors[("normal", "adaptive", 0)], alone.arrays["tip_error"])
     assert errors[("normal", "flc", 1)].shape == (21,)
+
+
+@dataclass
+class SpyRing(Ring):
+    """A Ring noting the command each diagnosis step is given."""
+
+    given: list[npt.NDArray[np.float64]] = field(default_factory=list)
+
+    def diagnose(self, m: Measurement, command: npt.NDArray[np.float64]) -> DiagnosisStep:
+        self.given.append(command)
+        return super().diagnose(m, command)
+
+
+def short_ring(kind: type[Ring], controller: str, seed: int, duration_s: float) -> Ring:
+    sc = scenario_files.load("normal")
+    params = nodes.node_parameters()
+    return nodes.build_ring(sc, controller, "flo", seed, 500.0, duration_s, params, ring=kind)
+
+
+def test_a_run_is_the_ring_stepped_state_by_state() -> None:
+    """batch.run stores what Ring.step returns; the diagnosis of state k is given the
+    command of state k-1 (the first: its own torque reading), the plant steps n_steps."""
+    run = batch.run("normal", "oflc", "flo", seed=2, duration_s=0.02)
+    ring = short_ring(SpyRing, "oflc", 2, 0.02)
+    assert isinstance(ring, SpyRing)
+    assert (ring.n_steps, ring.n_states, ring.dt_ns) == (10, 11, DT_NS)
+    records: list[StepRecord] = [ring.step(k) for k in range(ring.n_states)]
+    a = run.arrays
+    for k, r in enumerate(records):
+        assert r.t_ns == a["stamps"][k] == k * DT_NS
+        np.testing.assert_array_equal(r.plant_position, a["plant_position"][k])
+        np.testing.assert_array_equal(r.measured.position, a["measured_position"][k])
+        np.testing.assert_array_equal(r.setpoint.q, a["setpoint_position"][k])
+        np.testing.assert_array_equal(r.diagnosis.actuator_fault, a["actuator_estimate"][k])
+        np.testing.assert_array_equal(r.command, a["command"][k])
+        np.testing.assert_array_equal(r.applied_command, a["applied_command"][k])
+    assert ring.given[0] is records[0].measured.effort
+    for k in range(1, ring.n_states):
+        assert ring.given[k] is records[k - 1].command
+    assert ring.slave.t == pytest.approx(10 * DT_NS * 1e-9)  # no period after the last
+
+
+def test_a_timed_ring_times_the_diagnosis_and_the_controller_of_every_step() -> None:
+    ring = short_ring(TimedRing, "adaptive", 0, 0.01)
+    assert isinstance(ring, TimedRing)
+    for k in range(4):
+        ring.step(k)
+    assert len(ring.observer_ns) == len(ring.controller_ns) == len(ring.cpu_ns) == 4
+    assert all(t > 0 for t in ring.observer_ns + ring.controller_ns)
+    report = perf.measure_core(6)
+    assert report["steps"] == 6
+    assert report["core_step_us"] > report["observer_step_us"] > 0.0

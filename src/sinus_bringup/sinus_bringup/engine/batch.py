@@ -50,8 +50,6 @@ from sinus_robot_sim.kinematics import tip_poses
 
 FloatArray = npt.NDArray[np.float64]
 
-ENGINE = "batch"
-
 #: The per-step arrays of a BatchResult: name -> what it holds (shapes (T, ...)).
 ARRAYS: dict[str, str] = {
     "stamps": "step stamps [ns], (T,)",
@@ -88,6 +86,10 @@ ARRAYS: dict[str, str] = {
     "flags": "diagnosis flags (1 torque, 2 O_u, 4 O_tau), (T, 4) int",
     "level": "diagnosis level per joint (0 OK, 1 WARN, 2 ERROR), (T, 4) int",
 }
+
+
+#: The `engine` of a batch run's summary.json (a graph run's summary has no such key).
+ENGINE = "batch"
 
 
 @dataclass

@@ -27,7 +27,9 @@ The ring's objects are built as the nodes build them by `engine.nodes.build_ring
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +46,9 @@ from sinus_robot_sim.faults import NS_PER_S, FaultInjector
 from sinus_robot_sim.plant_noise import SensorNoise
 
 FloatArray = npt.NDArray[np.float64]
+T = TypeVar("T")
+#: The diagnosis' (actuator-fault, encoder-fault) estimates, None for the FLC.
+Estimates = tuple[FloatArray, FloatArray] | None
 
 
 @dataclass(frozen=True)
@@ -141,12 +146,7 @@ class Ring:
     def diagnose(self, m: Measurement, command: FloatArray) -> DiagnosisStep:
         return self.core.step(m.t_ns, m.position, m.velocity, m.effort, command)
 
-    def control(
-        self,
-        m: Measurement,
-        setpoint: TeleopOutput,
-        estimates: tuple[FloatArray, FloatArray] | None,
-    ) -> FloatArray:
+    def control(self, m: Measurement, setpoint: TeleopOutput, estimates: Estimates) -> FloatArray:
         return self.controller.command(
             m.t_ns, m.position, m.velocity, setpoint.q, setpoint.qd, estimates
         )
@@ -163,24 +163,24 @@ class TimedRing(Ring):
     cpu_ns: list[int] = field(default_factory=list)
 
     def diagnose(self, m: Measurement, command: FloatArray) -> DiagnosisStep:
-        c0 = time.thread_time_ns()
-        t0 = time.perf_counter_ns()
-        out = super().diagnose(m, command)
-        t1 = time.perf_counter_ns()
-        self.cpu_ns.append(time.thread_time_ns() - c0)
-        self.observer_ns.append(t1 - t0)
+        out, wall_ns, cpu_ns = _timed(lambda: super(TimedRing, self).diagnose(m, command))
+        self.observer_ns.append(wall_ns)
+        self.cpu_ns.append(cpu_ns)
         return out
 
-    def control(
-        self,
-        m: Measurement,
-        setpoint: TeleopOutput,
-        estimates: tuple[FloatArray, FloatArray] | None,
-    ) -> FloatArray:
-        c0 = time.thread_time_ns()
-        t0 = time.perf_counter_ns()
-        out = super().control(m, setpoint, estimates)
-        t1 = time.perf_counter_ns()
-        self.cpu_ns[-1] += time.thread_time_ns() - c0
-        self.controller_ns.append(t1 - t0)
+    def control(self, m: Measurement, setpoint: TeleopOutput, estimates: Estimates) -> FloatArray:
+        out, wall_ns, cpu_ns = _timed(
+            lambda: super(TimedRing, self).control(m, setpoint, estimates)
+        )
+        self.controller_ns.append(wall_ns)
+        self.cpu_ns[-1] += cpu_ns
         return out
+
+
+def _timed(call: Callable[[], T]) -> tuple[T, int, int]:
+    """call()'s value, wall time and the thread's CPU time [ns]."""
+    c0 = time.thread_time_ns()
+    t0 = time.perf_counter_ns()
+    out = call()
+    t1 = time.perf_counter_ns()
+    return out, t1 - t0, time.thread_time_ns() - c0
