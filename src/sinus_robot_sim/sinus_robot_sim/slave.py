@@ -10,12 +10,16 @@ the nominal parameters (`dynamics.perturbed`), the second draws the sensor noise
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
-from sinus_robot_sim.dynamics import PlantParams, SlavePlant, perturbed
+from sinus_robot_sim.dynamics import PlantParams, SlavePlant, load_plant_params, perturbed
 from sinus_robot_sim.plant_noise import SensorNoise
+
+if TYPE_CHECKING:
+    from sinus_robot_sim.params import PlantConfig
 
 #: The plant node's defaults (parameters initial_position, encoder_noise_std,
 #: torque_noise_std, perturbation, substeps), SI units in JOINT_NAMES order.
@@ -72,3 +76,23 @@ def seeded_slave(
         np.asarray(torque_noise_std, dtype=float),
     )
     return plant, noise
+
+
+def seeded_slave_from(
+    config: PlantConfig, nominal: PlantParams | None = None
+) -> tuple[SlavePlant, SensorNoise]:
+    """`seeded_slave` as the plant node calls it with its parameters `config`; `nominal`
+    (None: read from `config.plant_file()`) are the nominal plant parameters.
+
+    Raises ConfigError or OSError for a plant parameter file that cannot be read."""
+    if nominal is None:
+        nominal = load_plant_params(config.plant_file())
+    return seeded_slave(
+        nominal,
+        config.seed,
+        perturbation=config.perturbation,
+        initial_position=config.initial_position,
+        encoder_noise_std=config.encoder_noise_std,
+        torque_noise_std=config.torque_noise_std,
+        substeps=config.substeps,
+    )

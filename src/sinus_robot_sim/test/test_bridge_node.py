@@ -9,23 +9,24 @@ from __future__ import annotations
 
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import rclpy
+from ament_index_python.packages import get_package_prefix
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose, assert_array_equal
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from sinus_bringup import processes
 from sinus_common import contract
 from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.domains import ros_environment
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.testing import build_node
 from sinus_robot_sim.bridge_node import BridgeNode
 
 CATALOGUE = Path(__file__).resolve().parents[1] / "config" / "scenarios"
@@ -37,46 +38,16 @@ V = np.array([0.004, -0.1, 0.2, 0.05])
 TAU = np.array([0.0011, -0.0004, 0.0003, 0.00005])
 
 
-@pytest.fixture(scope="module")
-def domain() -> Iterator[int]:
-    with processes.isolated_domain() as domain_id:
-        yield domain_id
-
-
 @pytest.fixture
-def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    yield ctx
-    ctx.try_shutdown()
+def bridge_of(captured_bridge: Callable[..., Any]) -> Callable[..., Any]:
+    """conftest's captured bridge, its input gates blind to the node's clock: hand-made
+    stamps, far from it, are not what these tests are about."""
 
-
-class Captured:
-    """A bridge whose publishers append to lists instead of sending."""
-
-    def __init__(self, context: Any, **params: Any) -> None:
-        params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
-        # Hand-made stamps, far from the node's clock: not what these tests are about.
+    def build(**params: Any) -> Any:
         params.setdefault("input_clock_tolerance_s", 1e9)
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = BridgeNode(context=context, parameter_overrides=overrides)
-        self.commands: list[JointState] = []
-        self.measured: list[JointState] = []
-        self.truth: list[DiagnosticArray] = []
-        for attr, sink in (
-            ("pub_command", self.commands),
-            ("pub_measured", self.measured),
-            ("pub_truth", self.truth),
-        ):
-            setattr(self.node, attr, sink.append)
+        return captured_bridge(**params)
 
-    def step(self, k: int, q: np.ndarray = Q, u: np.ndarray = U) -> tuple[JointState, JointState]:
-        """One lock-step cycle at stamp k*dt: the measurement, then the command."""
-        t = k * DT_NS
-        self.node.on_measured(joint_state(t, q, V, TAU))
-        self.node.on_command(joint_state(t, effort=u))
-        return self.measured[-1], self.commands[-1]
+    return build
 
 
 def scenario(tmp_path: Path, body: str) -> str:
@@ -92,8 +63,8 @@ def truth_table(array: DiagnosticArray) -> dict[str, tuple[int, str, dict[str, s
     }
 
 
-def test_without_a_scenario_everything_passes_unchanged(context: Any) -> None:
-    bridge = Captured(context)
+def test_without_a_scenario_everything_passes_unchanged(bridge_of: Callable[..., Any]) -> None:
+    bridge = bridge_of()
     measured, command = bridge.step(0)
     assert list(measured.name) == list(JOINT_NAMES)
     assert_array_equal(measured.position, Q)
@@ -110,8 +81,8 @@ def test_without_a_scenario_everything_passes_unchanged(context: Any) -> None:
     bridge.node.destroy_node()
 
 
-def test_actuator_sensor_scenario_is_injected_from_its_onset(context: Any) -> None:
-    bridge = Captured(context, scenario_file=str(CATALOGUE / "actuator_sensor.yaml"), seed=0)
+def test_actuator_sensor_scenario_is_injected_from_its_onset(bridge_of: Callable[..., Any]) -> None:
+    bridge = bridge_of(scenario_file=str(CATALOGUE / "actuator_sensor.yaml"), seed=0)
     measured, command = bridge.step(499)  # 0.998 s
     assert_array_equal(command.effort, U)
     assert_array_equal(measured.position, Q)
@@ -126,12 +97,12 @@ def test_actuator_sensor_scenario_is_injected_from_its_onset(context: Any) -> No
 
 
 def test_real_time_counts_scenario_time_from_the_first_message(
-    context: Any, tmp_path: Path
+    bridge_of: Callable[..., Any], tmp_path: Path
 ) -> None:
     path = scenario(
         tmp_path, "  - {kind: actuator_bias, joint: translation, onset_s: 1, magnitude: 0.01}\n"
     )
-    bridge = Captured(context, scenario_file=path, use_sim_time=False)
+    bridge = bridge_of(scenario_file=path, use_sim_time=False)
     wall0 = 1_765_000_000 * 10**9  # a wall-clock stamp
     for dt_s, expected in [(0.0, 0.0), (0.998, 0.0), (1.0, 0.01), (2.5, 0.01)]:
         bridge.node.on_command(joint_state(wall0 + round(dt_s * 1e9), effort=U))
@@ -143,11 +114,11 @@ def test_real_time_counts_scenario_time_from_the_first_message(
     bridge.node.destroy_node()
 
 
-def test_joint_order_of_the_message_is_kept(context: Any, tmp_path: Path) -> None:
+def test_joint_order_of_the_message_is_kept(bridge_of: Callable[..., Any], tmp_path: Path) -> None:
     path = scenario(
         tmp_path, "  - {kind: actuator_bias, joint: rotation, onset_s: 0, magnitude: 1}\n"
     )
-    bridge = Captured(context, scenario_file=path)
+    bridge = bridge_of(scenario_file=path)
     msg = joint_state(0, effort=U[::-1], names=list(JOINT_NAMES)[::-1])
     bridge.node.on_command(msg)
     out = bridge.commands[-1]
@@ -156,14 +127,16 @@ def test_joint_order_of_the_message_is_kept(context: Any, tmp_path: Path) -> Non
     bridge.node.destroy_node()
 
 
-def test_truth_is_published_on_changes_and_at_its_period(context: Any, tmp_path: Path) -> None:
+def test_truth_is_published_on_changes_and_at_its_period(
+    bridge_of: Callable[..., Any], tmp_path: Path
+) -> None:
     path = scenario(
         tmp_path,
         "  - {kind: encoder_bias, joint: translation, onset_s: 0.05, magnitude: 0.001,"
         " duration_s: 0.1}\n"
         "  - {kind: actuator_loss, joint: translation, onset_s: 0.1, magnitude: 0.5}\n",
     )
-    bridge = Captured(context, scenario_file=path, truth_period_s=0.1)
+    bridge = bridge_of(scenario_file=path, truth_period_s=0.1)
     for k in range(0, 151):  # 0 .. 0.3 s
         bridge.step(k)
     stamps = [stamp_ns(a.header.stamp) / 1e9 for a in bridge.truth]
@@ -185,11 +158,11 @@ def test_truth_is_published_on_changes_and_at_its_period(context: Any, tmp_path:
     bridge.node.destroy_node()
 
 
-def test_truth_never_goes_back_in_time(context: Any, tmp_path: Path) -> None:
+def test_truth_never_goes_back_in_time(bridge_of: Callable[..., Any], tmp_path: Path) -> None:
     path = scenario(
         tmp_path, "  - {kind: torque_bias, joint: gripper, onset_s: 0.01, magnitude: 1}\n"
     )
-    bridge = Captured(context, scenario_file=path)
+    bridge = bridge_of(scenario_file=path)
     bridge.node.on_measured(joint_state(20_000_000, Q, V, TAU))
     bridge.node.on_command(joint_state(0, effort=U))  # late command from before the onset
     stamps = [stamp_ns(a.header.stamp) for a in bridge.truth]
@@ -198,13 +171,13 @@ def test_truth_never_goes_back_in_time(context: Any, tmp_path: Path) -> None:
     bridge.node.destroy_node()
 
 
-def test_noise_is_the_same_for_the_same_seed(context: Any, tmp_path: Path) -> None:
+def test_noise_is_the_same_for_the_same_seed(bridge_of: Callable[..., Any], tmp_path: Path) -> None:
     path = scenario(
         tmp_path, "  - {kind: encoder_noise, joint: deflection, onset_s: 0, magnitude: 0.01}\n"
     )
 
     def positions(seed: int) -> list[float]:
-        bridge = Captured(context, scenario_file=path, seed=seed)
+        bridge = bridge_of(scenario_file=path, seed=seed)
         out = [bridge.step(k)[0].position[2] for k in range(20)]
         bridge.node.destroy_node()
         return out
@@ -213,8 +186,8 @@ def test_noise_is_the_same_for_the_same_seed(context: Any, tmp_path: Path) -> No
     assert positions(7) != positions(8)
 
 
-def test_malformed_messages_are_dropped_and_counted(context: Any) -> None:
-    bridge = Captured(context)
+def test_malformed_messages_are_dropped_and_counted(bridge_of: Callable[..., Any]) -> None:
+    bridge = bridge_of()
     short = joint_state(0, effort=U[:3], names=JOINT_NAMES[:3])
     bridge.node.on_command(short)
     no_velocity = joint_state(0, Q, None, TAU)
@@ -227,14 +200,14 @@ def test_malformed_messages_are_dropped_and_counted(context: Any) -> None:
     bridge.node.destroy_node()
 
 
-def test_a_bad_scenario_file_stops_the_node_with_one_line(domain: int, tmp_path: Path) -> None:
+def test_a_bad_scenario_file_stops_the_node_with_one_line(ros_domain: int, tmp_path: Path) -> None:
     path = scenario(
         tmp_path,
         "  - {kind: encoder_bias, joint: rotation, onset_s: 1, magnitude: 0.1}\n"
         "  - {kind: encoder_bias, joint: rotation, onset_s: -1, magnitude: 0.1}\n",
     )
-    exe = processes.executable("sinus_robot_sim", "bridge_node")
-    env = processes.ros_environment(domain)
+    exe = Path(get_package_prefix("sinus_robot_sim")) / "lib" / "sinus_robot_sim" / "bridge_node"
+    env = ros_environment(ros_domain)
     result = subprocess.run(
         [str(exe), "--ros-args", "-p", f"scenario_file:={path}"],
         capture_output=True,
@@ -248,18 +221,14 @@ def test_a_bad_scenario_file_stops_the_node_with_one_line(domain: int, tmp_path:
     assert "Traceback" not in output
 
 
-def test_spun_bridge_relays_over_dds_with_faults_and_truth(context: Any, tmp_path: Path) -> None:
+def test_spun_bridge_relays_over_dds_with_faults_and_truth(
+    rclpy_context: Any, tmp_path: Path
+) -> None:
     path = scenario(
         tmp_path, "  - {kind: actuator_stuck, joint: gripper, onset_s: 0.002, magnitude: 0.003}\n"
     )
-    bridge = BridgeNode(
-        context=context,
-        parameter_overrides=[
-            Parameter("scenario_file", value=path),
-            Parameter("use_sim_time", value=True),
-        ],
-    )
-    peer = rclpy.create_node("bridge_test_peer", context=context)
+    bridge = build_node(BridgeNode, rclpy_context, scenario_file=path, use_sim_time=True)
+    peer = rclpy.create_node("bridge_test_peer", context=rclpy_context)
     got: dict[str, list[Any]] = {"cmd": [], "js": [], "truth": []}
     peer.create_subscription(
         JointState, contract.PLANT_SERVO_JF.name, got["cmd"].append, contract.PLANT_SERVO_JF.qos
@@ -274,7 +243,7 @@ def test_spun_bridge_relays_over_dds_with_faults_and_truth(context: Any, tmp_pat
     pub_js = peer.create_publisher(
         JointState, contract.PLANT_MEASURED_JS.name, contract.PLANT_MEASURED_JS.qos
     )
-    executor = SingleThreadedExecutor(context=context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(bridge)
     executor.add_node(peer)
     for k in range(3):

@@ -7,7 +7,7 @@ last test spins it over a domain of its own to check the new topics end to end.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,14 +17,13 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from numpy.testing import assert_array_equal
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from sinus_bringup import fdi_score, processes
 from sinus_common import contract
 from sinus_common.conversions import joint_state, stamp_ns
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.testing import build_node
 from sinus_robot_sim.bridge_node import BridgeNode
 
 DT = 2_000_000  # 500 Hz lock-step stamps [ns]
@@ -37,21 +36,6 @@ TORQUE_LIMIT = np.array([0.02, 0.01, 0.005, 0.005])  # config/plant.yaml
 OK, WARN, ERROR = 0, 1, 2
 
 
-@pytest.fixture(scope="module")
-def domain() -> Iterator[int]:
-    with processes.isolated_domain() as domain_id:
-        yield domain_id
-
-
-@pytest.fixture
-def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    yield ctx
-    ctx.try_shutdown()
-
-
 class FakeClock:
     """Stands in for the node's clock (real-time tests set the time by hand)."""
 
@@ -60,50 +44,6 @@ class FakeClock:
 
     def now(self) -> Time:
         return Time(nanoseconds=self.ns)
-
-
-class Captured:
-    """A bridge whose publishers append to lists instead of sending."""
-
-    def __init__(self, context: Any, **params: Any) -> None:
-        params.setdefault("use_sim_time", True)
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = BridgeNode(context=context, parameter_overrides=overrides)
-        self.setpoints: list[JointState] = []
-        self.commands: list[JointState] = []
-        self.measured: list[JointState] = []
-        self.truth: list[DiagnosticArray] = []
-        self.diagnostics: list[DiagnosticArray] = []
-        for attr, sink in (
-            ("pub_setpoint", self.setpoints),
-            ("pub_command", self.commands),
-            ("pub_measured", self.measured),
-            ("pub_truth", self.truth),
-            ("pub_diagnostics", self.diagnostics),
-        ):
-            setattr(self.node, attr, sink.append)
-
-    def setpoint(self, t_ns: int, q: np.ndarray = Q) -> JointState:
-        msg = joint_state(t_ns, q, V)
-        msg.header.frame_id = "master_frame"
-        return msg
-
-    def cycle(self, k: int) -> None:
-        """One lock-step cycle at stamp k*dt: state, setpoint, then the command."""
-        t = k * DT
-        self.node.on_measured(joint_state(t, Q, V, TAU))
-        self.node.on_setpoint(self.setpoint(t, Q + k * 1e-6))
-        self.node.on_command(joint_state(t, effort=U))
-
-    def input_statuses(self) -> list[tuple[int, int, dict[str, str]]]:
-        """(stamp, level, values) of every `bridge: input` status published."""
-        out = []
-        for array in self.diagnostics:
-            for s in array.status:
-                assert s.name == "bridge: input" and s.hardware_id == "bridge"
-                values = {kv.key: kv.value for kv in s.values}
-                out.append((stamp_ns(array.header.stamp), s.level[0], values))
-        return out
 
 
 def scenario(tmp_path: Path, link: str, faults: str = "[]") -> str:
@@ -115,8 +55,10 @@ def scenario(tmp_path: Path, link: str, faults: str = "[]") -> str:
 # --- the relay -----------------------------------------------------------------------------
 
 
-def test_without_link_faults_the_setpoint_passes_bit_identical(context: Any) -> None:
-    bridge = Captured(context)
+def test_without_link_faults_the_setpoint_passes_bit_identical(
+    captured_bridge: Callable[..., Any],
+) -> None:
+    bridge = captured_bridge()
     sent = []
     for k in range(5):
         msg = bridge.setpoint(k * DT, Q + k * 1e-3)
@@ -128,9 +70,11 @@ def test_without_link_faults_the_setpoint_passes_bit_identical(context: Any) -> 
     bridge.node.destroy_node()
 
 
-def test_lockstep_gives_an_empty_marker_on_a_dropped_tick(context: Any, tmp_path: Path) -> None:
+def test_lockstep_gives_an_empty_marker_on_a_dropped_tick(
+    captured_bridge: Callable[..., Any], tmp_path: Path
+) -> None:
     path = scenario(tmp_path, "  - {kind: burst, onset_s: 0.004, end_s: 0.008}\n")
-    bridge = Captured(context, scenario_file=path)
+    bridge = captured_bridge(scenario_file=path)
     for k in range(6):
         bridge.cycle(k)
     out = bridge.setpoints
@@ -146,10 +90,10 @@ def test_lockstep_gives_an_empty_marker_on_a_dropped_tick(context: Any, tmp_path
 
 
 def test_lockstep_delay_relays_the_older_setpoint_under_the_tick_stamp(
-    context: Any, tmp_path: Path
+    captured_bridge: Callable[..., Any], tmp_path: Path
 ) -> None:
     path = scenario(tmp_path, "  - {kind: delay, onset_s: 0.002, end_s: 0.020, delay_s: 0.004}\n")
-    bridge = Captured(context, scenario_file=path)
+    bridge = captured_bridge(scenario_file=path)
     for k in range(8):
         bridge.cycle(k)
     out = bridge.setpoints
@@ -163,13 +107,15 @@ def test_lockstep_delay_relays_the_older_setpoint_under_the_tick_stamp(
     bridge.node.destroy_node()
 
 
-def test_link_truth_is_an_extra_status_the_scoring_ignores(context: Any, tmp_path: Path) -> None:
+def test_link_truth_is_an_extra_status_the_scoring_ignores(
+    captured_bridge: Callable[..., Any], tmp_path: Path
+) -> None:
     path = scenario(
         tmp_path,
         "  - {kind: drop, onset_s: 0.01, end_s: 0.02, probability: 0.5}\n",
         faults="[{kind: actuator_bias, joint: rotation, onset_s: 0.014, magnitude: 0.001}]",
     )
-    bridge = Captured(context, scenario_file=path)
+    bridge = captured_bridge(scenario_file=path)
     for k in range(15):
         bridge.cycle(k)
     rows = [
@@ -185,19 +131,25 @@ def test_link_truth_is_an_extra_status_the_scoring_ignores(context: Any, tmp_pat
         "ids": "0",
     }
     assert [s.name for s in bridge.truth[1].status][-1] == "fault truth: master link"
-    # Scoring sees the joint fault only.
-    faults = fdi_score.truth_from_messages(bridge.truth)
-    assert [(f.kind, f.joint, f.intervals) for f in faults] == [
-        ("actuator_bias", 1, [(7 * DT, None)])
+    # The joints' statuses carry the joint fault alone; the link's is named after no
+    # joint, so the scoring passes it over (sinus_bringup's test_fdi_score_truth).
+    stamps = [stamp_ns(a.header.stamp) for a in bridge.truth]
+    rotation = [(t, r["rotation"]) for t, r in zip(stamps, rows, strict=True)]
+    assert [(t, level, v["active"], v["ids"]) for t, (level, v) in rotation] == [
+        (0, OK, "", ""),
+        (5 * DT, OK, "", ""),
+        (7 * DT, ERROR, "actuator_bias", "0"),
+        (10 * DT, ERROR, "actuator_bias", "0"),
     ]
+    assert all(r[j][0] == OK for r in rows for j in ("translation", "deflection", "gripper"))
     bridge.node.destroy_node()
 
 
 def test_real_time_delays_each_setpoint_until_its_stamp_plus_transit(
-    context: Any, tmp_path: Path
+    captured_bridge: Callable[..., Any], tmp_path: Path
 ) -> None:
     path = scenario(tmp_path, "  - {kind: delay, onset_s: 1.0, end_s: 2.0, delay_s: 0.05}\n")
-    bridge = Captured(context, scenario_file=path, use_sim_time=False)
+    bridge = captured_bridge(scenario_file=path, use_sim_time=False)
     t0 = 1_765_000_000 * S
     clock = FakeClock(t0)
     bridge.node.get_clock = lambda: clock  # type: ignore[method-assign]
@@ -229,8 +181,10 @@ def test_real_time_delays_each_setpoint_until_its_stamp_plus_transit(
 # --- the input gates -------------------------------------------------------------------------
 
 
-def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(context: Any) -> None:
-    bridge = Captured(context)
+def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(
+    captured_bridge: Callable[..., Any],
+) -> None:
+    bridge = captured_bridge()
     bridge.cycle(0)
     t = DT
     bridge.node.on_measured(joint_state(t, Q, V, TAU))
@@ -251,11 +205,13 @@ def test_a_nan_command_is_dropped_counted_and_the_good_one_still_passes(context:
     bridge.node.destroy_node()
 
 
-def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any) -> None:
+def test_a_second_publishers_commands_and_setpoints_are_not_relayed(
+    captured_bridge: Callable[..., Any],
+) -> None:
     """Told apart by publication sequence numbers: a second controller's or master's
     messages never reach the plant or the controller, and while one publishes the
     expected node's are held back too; they are not bad input either."""
-    bridge = Captured(context)
+    bridge = captured_bridge()
     wall = [10**12]
     bridge.node.steady_ns = lambda: wall[0]
     bridge.node.publisher_query = lambda topic: []
@@ -311,9 +267,9 @@ def test_a_second_publishers_commands_and_setpoints_are_not_relayed(context: Any
     ],
 )
 def test_bad_inputs_are_dropped_by_reason_and_not_relayed(
-    context: Any, topic: str, make: Any, reason: str
+    captured_bridge: Callable[..., Any], topic: str, make: Any, reason: str
 ) -> None:
-    bridge = Captured(context)
+    bridge = captured_bridge()
     bridge.cycle(0)
     before = (len(bridge.setpoints), len(bridge.commands), len(bridge.measured))
     callback = {
@@ -329,8 +285,10 @@ def test_bad_inputs_are_dropped_by_reason_and_not_relayed(
     bridge.node.destroy_node()
 
 
-def test_a_bad_setpoint_does_not_stall_the_lockstep_relay(context: Any) -> None:
-    bridge = Captured(context)
+def test_a_bad_setpoint_does_not_stall_the_lockstep_relay(
+    captured_bridge: Callable[..., Any],
+) -> None:
+    bridge = captured_bridge()
     bridge.cycle(0)
     bridge.node.on_setpoint(joint_state(DT, Q * np.inf, V))
     assert len(bridge.setpoints) == 1
@@ -342,9 +300,9 @@ def test_a_bad_setpoint_does_not_stall_the_lockstep_relay(context: Any) -> None:
 
 
 def test_input_status_repeats_every_second_of_message_time_from_the_command(
-    context: Any,
+    captured_bridge: Callable[..., Any],
 ) -> None:
-    bridge = Captured(context, input_status_period_s=0.01)
+    bridge = captured_bridge(input_status_period_s=0.01)
     for k in range(12):
         bridge.cycle(k)
     statuses = bridge.input_statuses()
@@ -355,20 +313,18 @@ def test_input_status_repeats_every_second_of_message_time_from_the_command(
     bridge.node.destroy_node()
 
 
-def test_a_bad_plant_file_stops_the_bridge(context: Any, tmp_path: Path) -> None:
+def test_a_bad_plant_file_stops_the_bridge(rclpy_context: Any, tmp_path: Path) -> None:
     from sinus_common.node import StartupError
 
     bad = tmp_path / "plant.yaml"
     bad.write_text("masses: [1, 2\n")
     with pytest.raises(StartupError, match=str(bad)):
-        BridgeNode(context=context, parameter_overrides=[Parameter("params_file", value=str(bad))])
+        build_node(BridgeNode, rclpy_context, params_file=str(bad))
 
 
-def test_spun_bridge_relays_the_master_link_over_dds(context: Any, tmp_path: Path) -> None:
-    bridge = BridgeNode(
-        context=context, parameter_overrides=[Parameter("use_sim_time", value=True)]
-    )
-    peer = rclpy.create_node("bridge_safety_peer", context=context)
+def test_spun_bridge_relays_the_master_link_over_dds(rclpy_context: Any) -> None:
+    bridge = build_node(BridgeNode, rclpy_context, use_sim_time=True)
+    peer = rclpy.create_node("bridge_safety_peer", context=rclpy_context)
     got: dict[str, list[Any]] = {"sp": [], "diag": []}
     peer.create_subscription(
         JointState,
@@ -383,7 +339,7 @@ def test_spun_bridge_relays_the_master_link_over_dds(context: Any, tmp_path: Pat
         JointState, contract.MASTER_SETPOINT_JS.name, contract.MASTER_SETPOINT_JS.qos
     )
     pub_cmd = peer.create_publisher(JointState, contract.SERVO_JF.name, contract.SERVO_JF.qos)
-    executor = SingleThreadedExecutor(context=context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(bridge)
     executor.add_node(peer)
     for k in range(3):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -20,13 +19,12 @@ import pytest
 import rclpy
 from numpy.testing import assert_array_equal
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from sinus_bringup import processes
 from sinus_common import contract
 from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.testing import build_node, capture
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.plant_node import (
     COMMANDS_STATUS,
@@ -48,21 +46,6 @@ HEALTHY = {
 }
 
 
-@pytest.fixture(scope="module")
-def domain() -> Iterator[int]:
-    with processes.isolated_domain() as domain_id:
-        yield domain_id
-
-
-@pytest.fixture
-def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    yield ctx
-    ctx.try_shutdown()
-
-
 class Twin:
     """The slave the node should be simulating, stepped by hand (same seed)."""
 
@@ -79,11 +62,11 @@ class Twin:
 class Captured:
     """A plant node whose publishers append to lists; fake clocks and graph."""
 
-    def __init__(self, context: Any, *, capture: bool = True, **params: Any) -> None:
+    def __init__(self, context: Any, *, fake_clocks: bool = True, **params: Any) -> None:
         params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
         params.setdefault("seed", SEED)
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = PlantNode(context=context, parameter_overrides=overrides)
+        self.node = build_node(PlantNode, context, **params)
+        self.core = self.node.core
         self.lockstep = bool(params["use_sim_time"])
         self.states: list[JointState] = []
         self.clock: list[Any] = []
@@ -94,9 +77,8 @@ class Captured:
             sinks.append(("pub_clock", self.clock))
         for attr, sink in sinks:
             setattr(self.node, attr, self._sink(attr, sink))
-        self.node.pub_cp = lambda _msg: None
-        self.node.pub_backbone = lambda _msg: None
-        if capture:
+        capture(self.node, pub_cp=[], pub_backbone=[])
+        if fake_clocks:
             self.wall = 100.0  # steady clock [s]
             self.epoch = 1_700_000_000.0  # time.time() [s]
             self.now_ns = 5_000_000_000  # real time: the node's clock [ns]
@@ -130,8 +112,19 @@ class Captured:
         self.node.destroy_node()
 
 
-def test_the_safety_parameters_are_declared_with_ranges(context: Any) -> None:
-    cap = Captured(context)
+def started(context: Any, first: np.ndarray | None = None, **params: Any) -> tuple[Captured, Twin]:
+    """A started plant node and its twin; with `first`, both took step 0 under it."""
+    cap = Captured(context, **params)
+    twin = Twin()
+    cap.start()
+    if first is not None:
+        cap.command(0, first)
+        twin.step(first)
+    return cap, twin
+
+
+def test_the_safety_parameters_are_declared_with_ranges(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
     expected = {
         "command_timeout_s": (0.030, 0.001, 10.0),
         "lockstep_command_wait_s": (2.0, 0.001, 60.0),
@@ -149,8 +142,8 @@ def test_the_safety_parameters_are_declared_with_ranges(context: Any) -> None:
     cap.close()
 
 
-def test_a_healthy_lockstep_loop_is_the_plant_core_bit_for_bit(context: Any) -> None:
-    cap = Captured(context, diagnostics_period_s=0.01)
+def test_a_healthy_lockstep_loop_is_the_plant_core_bit_for_bit(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context, diagnostics_period_s=0.01)
     twin = Twin()
     cap.start()
     torques = [TAU * (1 + 0.1 * k) * (-1) ** k for k in range(12)]
@@ -188,48 +181,42 @@ def test_a_healthy_lockstep_loop_is_the_plant_core_bit_for_bit(context: Any) -> 
     cap.close()
 
 
-def test_a_nan_command_for_another_step_is_dropped_and_not_applied(context: Any) -> None:
-    cap = Captured(context)
-    twin = Twin()
-    cap.start()
+def test_a_nan_command_for_another_step_is_dropped_and_not_applied(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context)
     cap.command(1, NAN)  # not the step the plant waits on (0): no step at all
-    assert cap.node.step_index == 0 and len(cap.states) == 1
+    assert cap.core.step_index == 0 and len(cap.states) == 1
     assert cap.node.dropped[contract.PLANT_SERVO_JF.name] == 1
-    assert cap.node.gate.rejected["malformed"] == 1
+    assert cap.core.gate.rejected["malformed"] == 1
     level, message, values = cap.status(INPUT_STATUS)  # published at once: level changed
     assert level == WARN and "non-finite" in message
     assert values["dropped_malformed"] == "1"
     assert cap.status(COMMANDS_STATUS)[0] == OK
     cap.command(0, TAU)
     twin.step(TAU)
-    assert cap.node.step_index == 1
+    assert cap.core.step_index == 1
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert_array_equal(cap.node.plant.qd, twin.plant.qd)
     cap.close()
 
 
-def test_a_bad_command_for_the_awaited_step_brakes_that_step(context: Any) -> None:
-    cap = Captured(context)
-    twin = Twin()
-    cap.start()
-    cap.command(0, TAU)
-    twin.step(TAU)
+def test_a_bad_command_for_the_awaited_step_brakes_that_step(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context, TAU)
     cap.command(1, np.array([100.0, 0.0, 0.0, 0.0]))  # 100 N*m: out of range, for step 1
     twin.step(None)
-    assert cap.node.step_index == 2  # braked at once, and step 2 published
+    assert cap.core.step_index == 2  # braked at once, and step 2 published
     assert [stamp_ns(m.header.stamp) for m in cap.states] == [0, DT_NS, 2 * DT_NS]
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert_array_equal(cap.node.plant.qd, twin.plant.qd)
     assert_array_equal(cap.node.tau, np.zeros(4))  # the torque sensor sees no motor torque
-    assert cap.node.braked_steps == 1
-    assert cap.node.gate.rejected["out_of_range"] == 1
+    assert cap.core.braked_steps == 1
+    assert cap.core.gate.rejected["out_of_range"] == 1
     # the real command for step 1, coming after the bad one, is too late: not applied
     cap.command(1, TAU2)
-    assert cap.node.step_index == 2
+    assert cap.core.step_index == 2
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     cap.command(2, TAU2)
     twin.step(TAU2)
-    assert cap.node.step_index == 3
+    assert cap.core.step_index == 3
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     level, _, values = cap.status(COMMANDS_STATUS)
     assert level == OK and values["braked_steps"] == "1"
@@ -237,26 +224,20 @@ def test_a_bad_command_for_the_awaited_step_brakes_that_step(context: Any) -> No
     cap.close()
 
 
-def test_no_stamp_can_make_the_real_command_look_old(context: Any) -> None:
-    cap = Captured(context)
-    twin = Twin()
-    cap.start()
-    cap.command(0, TAU)
-    twin.step(TAU)
+def test_no_stamp_can_make_the_real_command_look_old(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context, TAU)
     cap.command(40, TAU2)  # a good message stamped far ahead: accepted, never applied
-    assert cap.node.step_index == 1
+    assert cap.core.step_index == 1
     cap.command(1, TAU)  # the real command for step 1 is still taken
     twin.step(TAU)
-    assert cap.node.step_index == 2
+    assert cap.core.step_index == 2
     assert_array_equal(cap.node.plant.q, twin.plant.q)
-    assert cap.node.gate.dropped == 0
+    assert cap.core.gate.dropped == 0
     cap.close()
 
 
-def test_realtime_a_bad_command_never_reaches_the_plant(context: Any) -> None:
-    cap = Captured(context, use_sim_time=False)
-    twin = Twin()
-    cap.start()
+def test_realtime_a_bad_command_never_reaches_the_plant(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context, use_sim_time=False)
     cap.now_ns += 1_000_000
     cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
     cap.now_ns += 1_000_000
@@ -267,31 +248,31 @@ def test_realtime_a_bad_command_never_reaches_the_plant(context: Any) -> None:
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert_array_equal(cap.node.plant.qd, twin.plant.qd)
     assert cap.node.dropped[contract.PLANT_SERVO_JF.name] == 2
-    assert dict(cap.node.gate.rejected) == {"malformed": 1, "stale_or_future": 1}
+    assert dict(cap.core.gate.rejected) == {"malformed": 1, "stale_or_future": 1}
     assert cap.status(INPUT_STATUS)[0] == WARN
     assert cap.status(COMMANDS_STATUS)[0] == OK
     cap.close()
 
 
 def test_lockstep_silence_brakes_paced_at_real_time_then_commands_take_over(
-    context: Any,
+    rclpy_context: Any,
 ) -> None:
-    cap = Captured(context, lockstep_command_wait_s=1.0)
+    cap = Captured(rclpy_context, lockstep_command_wait_s=1.0)
     twin = Twin()
     cap.start()
     cap.wall += 30.0
     cap.node.check_commands()
-    assert cap.node.step_index == 0  # before the first command nothing is expected yet
+    assert cap.core.step_index == 0  # before the first command nothing is expected yet
     assert cap.status(COMMANDS_STATUS)[0] == OK
     cap.command(0, TAU)
     twin.step(TAU)
     cap.wall += 0.5
     cap.node.check_commands()
-    assert cap.node.step_index == 1 and not cap.node.pacing  # still waiting
+    assert cap.core.step_index == 1 and not cap.core.pacing  # still waiting
     cap.wall += 0.515625
     cap.node.check_commands()  # 1.0156 s after step 1 went out: brake step 1 at once
     twin.step(None)
-    assert cap.node.step_index == 2 and cap.node.pacing
+    assert cap.core.step_index == 2 and cap.core.pacing
     level, message, values = cap.status(COMMANDS_STATUS)
     assert level == STALE
     assert message == "no commands for 1016 ms (limit 1000 ms): braking"
@@ -301,12 +282,12 @@ def test_lockstep_silence_brakes_paced_at_real_time_then_commands_take_over(
         cap.wall += DT
         cap.node.on_pace()
         twin.step(None)
-    assert cap.node.step_index == 6
+    assert cap.core.step_index == 6
     assert [stamp_ns(c.clock) for c in cap.clock] == [k * DT_NS for k in range(7)]
     assert len(cap.diagnostics) == published  # no change of level: nothing new
     cap.command(6, TAU)
     twin.step(TAU)
-    assert cap.node.step_index == 7 and not cap.node.pacing
+    assert cap.core.step_index == 7 and not cap.core.pacing
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert_array_equal(cap.node.plant.qd, twin.plant.qd)
     level, message, values = cap.status(COMMANDS_STATUS)
@@ -314,14 +295,14 @@ def test_lockstep_silence_brakes_paced_at_real_time_then_commands_take_over(
     assert values["braked_steps"] == "5"
     assert cap.status(INPUT_STATUS)[0] == OK  # silence is not a bad message
     cap.node.on_pace()  # a pace tick already queued does nothing once commands are back
-    assert cap.node.step_index == 7
+    assert cap.core.step_index == 7
     cap.close()
 
 
 def test_lockstep_a_late_command_ends_the_pace_and_the_plant_waits_again(
-    context: Any,
+    rclpy_context: Any,
 ) -> None:
-    cap = Captured(context, lockstep_command_wait_s=1.0)
+    cap = Captured(rclpy_context, lockstep_command_wait_s=1.0)
     cap.start()
     cap.command(0, TAU)
     cap.wall += 1.2
@@ -329,34 +310,32 @@ def test_lockstep_a_late_command_ends_the_pace_and_the_plant_waits_again(
     for _ in range(300):  # 0.6 s of braking: longer than the gate's clock tolerance
         cap.wall += DT
         cap.node.on_pace()
-    assert cap.node.step_index == 302 and cap.node.pacing
+    assert cap.core.step_index == 302 and cap.core.pacing
     assert cap.status(COMMANDS_STATUS)[0] == STALE
     # the controller's answer to state 1, 0.6 s late (catching up after a restart): it
     # is never applied, but its sender is alive, so the braking pace stops
     cap.command(1, TAU)
-    assert cap.node.step_index == 302 and not cap.node.pacing
-    assert cap.node.gate.dropped == 0
+    assert cap.core.step_index == 302 and not cap.core.pacing
+    assert cap.core.gate.dropped == 0
     assert cap.status(COMMANDS_STATUS)[0] == OK
     for k in (2, 3):  # more late answers: the plant keeps waiting, time stands still
         cap.wall += 0.9
         cap.command(k, TAU)
         cap.node.check_commands()
-    assert cap.node.step_index == 302 and not cap.node.pacing
+    assert cap.core.step_index == 302 and not cap.core.pacing
     cap.command(302, TAU)
-    assert cap.node.step_index == 303
+    assert cap.core.step_index == 303
     # a message stamped more than the tolerance ahead is still refused by its stamp
     cap.command(303 + 300, TAU)
-    assert cap.node.gate.rejected["stale_or_future"] == 1
+    assert cap.core.gate.rejected["stale_or_future"] == 1
     cap.wall += 1.01
     cap.node.check_commands()  # and silence brakes again
-    assert cap.node.step_index == 304 and cap.node.pacing
+    assert cap.core.step_index == 304 and cap.core.pacing
     cap.close()
 
 
-def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(context: Any) -> None:
-    cap = Captured(context, use_sim_time=False)
-    twin = Twin()
-    cap.start()
+def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context, use_sim_time=False)
     assert cap.status(COMMANDS_STATUS)[0] == OK
     cap.now_ns += 1_000_000
     cap.node.on_timer()  # no command yet: braked
@@ -378,16 +357,12 @@ def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(context: Any) -> No
     twin.step(TAU2)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert cap.status(COMMANDS_STATUS)[:2] == (OK, "applying commands")
-    assert cap.node.braked_steps == 2
+    assert cap.core.braked_steps == 2
     cap.close()
 
 
-def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: Any) -> None:
-    cap = Captured(context)
-    twin = Twin()
-    cap.start()
-    cap.command(0, TAU)
-    twin.step(TAU)
+def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context, TAU)
     cap.graph[contract.SERVO_JF.name].append("/rogue")
     cap.node.poll_intruders()
     level, message, values = cap.status(COMMANDS_STATUS)
@@ -400,13 +375,13 @@ def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: A
     for k in (1, 2):
         cap.command(k, TAU)
         twin.step(None)
-    assert cap.node.step_index == 3 and cap.node.ignored_commands == 2
+    assert cap.core.step_index == 3 and cap.core.ignored_commands == 2
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert_array_equal(cap.node.plant.qd, twin.plant.qd)
     first = cap.epoch
     cap.epoch += 0.2
     cap.node.poll_intruders()  # still there: first seen at the same time
-    assert float(cap.node.commands_status(0)[2]["detected_wall_time"]) == first
+    assert float(cap.core.commands_status(cap.node.wall_ns(), 0)[2]["detected_wall_time"]) == first
     cap.graph[contract.SERVO_JF.name].remove("/rogue")
     cap.node.poll_intruders()
     level, _, values = cap.status(COMMANDS_STATUS)
@@ -418,16 +393,14 @@ def test_an_intruder_is_named_and_every_command_ignored_until_it_goes(context: A
 
 
 def test_an_intruder_is_refused_from_its_first_message_before_the_graph_names_it(
-    context: Any,
+    rclpy_context: Any,
 ) -> None:
-    cap = Captured(context)
-    twin = Twin()
-    cap.start()
+    cap, twin = started(rclpy_context)
     cap.node.on_command(joint_state(0, effort=TAU), 1000)  # the bridge's 1000th message
     twin.step(TAU)
     # A second publisher (a new writer numbers from 1) sends step 1's command first.
     cap.node.on_command(joint_state(DT_NS, effort=TAU2), 1)
-    assert cap.node.step_index == 1, "an intruder's command was applied"
+    assert cap.core.step_index == 1, "an intruder's command was applied"
     level, message, values = cap.status(COMMANDS_STATUS)
     assert level == ERROR, message
     assert "/slave/plant/servo_jf: a second publisher, not yet named by discovery" in message
@@ -435,7 +408,7 @@ def test_an_intruder_is_refused_from_its_first_message_before_the_graph_names_it
     assert float(values["detected_wall_time"]) == cap.epoch and values["named_wall_time"] == ""
     cap.node.on_command(joint_state(DT_NS, effort=TAU), 1001)  # the bridge's: braked
     twin.step(None)
-    assert cap.node.step_index == 2 and cap.node.ignored_commands == 1
+    assert cap.core.step_index == 2 and cap.core.ignored_commands == 1
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     # The graph names it later.
     detected = cap.epoch
@@ -461,12 +434,10 @@ def test_an_intruder_is_refused_from_its_first_message_before_the_graph_names_it
     cap.close()
 
 
-def test_a_second_controller_is_seen_on_its_stream_before_the_bridge(context: Any) -> None:
+def test_a_second_controller_is_seen_on_its_stream_before_the_bridge(rclpy_context: Any) -> None:
     """The plant listens to /slave/servo_jf (the bridge does not relay an intruder's
     messages there) and brakes at a second publisher's first message."""
-    cap = Captured(context)
-    twin = Twin()
-    cap.start()
+    cap, twin = started(rclpy_context)
     cap.node.on_watched(contract.SERVO_JF.name, 500)
     cap.command(0, TAU)
     twin.step(TAU)
@@ -480,8 +451,8 @@ def test_a_second_controller_is_seen_on_its_stream_before_the_bridge(context: An
     cap.close()
 
 
-def test_a_restarted_controller_is_taken_over_without_an_alarm(context: Any) -> None:
-    cap = Captured(context)
+def test_a_restarted_controller_is_taken_over_without_an_alarm(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
     cap.start()
     for seq in range(1, 4):
         cap.node.on_watched(contract.SERVO_JF.name, seq + 700)
@@ -490,15 +461,13 @@ def test_a_restarted_controller_is_taken_over_without_an_alarm(context: Any) -> 
     for seq in range(1, 4):
         cap.node.on_watched(contract.SERVO_JF.name, seq)
         cap.command(seq + 2, TAU)
-    assert not cap.node.intruded and cap.node.braked_steps == 0
-    assert cap.node.intruders.guards[contract.SERVO_JF.name].adoptions == 1
+    assert not cap.node.intruded and cap.core.braked_steps == 0
+    assert cap.core.intruders.guards[contract.SERVO_JF.name].adoptions == 1
     cap.close()
 
 
-def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(context: Any) -> None:
-    cap = Captured(context, use_sim_time=False)
-    twin = Twin()
-    cap.start()
+def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(rclpy_context: Any) -> None:
+    cap, twin = started(rclpy_context, use_sim_time=False)
     cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
     cap.graph[contract.PLANT_SERVO_JF.name].append("/ns/fuzzer")
     cap.node.poll_intruders()
@@ -509,7 +478,7 @@ def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(context: Any) ->
         cap.node.on_timer()
         twin.step(None)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
-    assert cap.node.ignored_commands == 2
+    assert cap.core.ignored_commands == 2
     cap.graph[contract.PLANT_SERVO_JF.name].remove("/ns/fuzzer")
     cap.node.poll_intruders()
     cap.now_ns += 2_000_000
@@ -531,12 +500,14 @@ def spin_until(executor: Any, done: Any, timeout_s: float = 20.0) -> bool:
     return bool(done())
 
 
-def test_spun_plant_finds_a_real_second_publisher(context: Any) -> None:
-    cap = Captured(context, capture=False, intruder_poll_s=0.05, lockstep_command_wait_s=60.0)
+def test_spun_plant_finds_a_real_second_publisher(rclpy_context: Any) -> None:
+    cap = Captured(
+        rclpy_context, fake_clocks=False, intruder_poll_s=0.05, lockstep_command_wait_s=60.0
+    )
     cap.start()
-    rogue = rclpy.create_node("rogue", context=context)
+    rogue = rclpy.create_node("rogue", context=rclpy_context)
     rogue.create_publisher(JointState, contract.SERVO_JF.name, contract.SERVO_JF.qos)
-    executor = SingleThreadedExecutor(context=context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(cap.node)
     executor.add_node(rogue)
     before = time.time()
@@ -556,9 +527,9 @@ def test_spun_plant_finds_a_real_second_publisher(context: Any) -> None:
         cap.close()
 
 
-def test_spun_plant_brakes_at_real_time_pace_when_no_command_comes(context: Any) -> None:
-    cap = Captured(context, capture=False, lockstep_command_wait_s=0.05)
-    executor = SingleThreadedExecutor(context=context)
+def test_spun_plant_brakes_at_real_time_pace_when_no_command_comes(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context, fake_clocks=False, lockstep_command_wait_s=0.05)
+    executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(cap.node)
     cap.start()
     cap.command(0, TAU)  # the first command arms the watchdog
@@ -570,10 +541,10 @@ def test_spun_plant_brakes_at_real_time_pace_when_no_command_comes(context: Any)
         # not before the wait, and never faster than one step per period of wall time
         assert elapsed > 0.05
         assert steps <= (elapsed - 0.05) / DT + 5
-        assert cap.node.braked_steps == steps
+        assert cap.core.braked_steps == steps
         assert cap.status(COMMANDS_STATUS)[0] == STALE
-        cap.command(cap.node.step_index, TAU)
-        assert cap.status(COMMANDS_STATUS)[0] == OK and not cap.node.pacing
+        cap.command(cap.core.step_index, TAU)
+        assert cap.status(COMMANDS_STATUS)[0] == OK and not cap.core.pacing
     finally:
         executor.shutdown()
         cap.close()
