@@ -54,23 +54,26 @@ injector's seed, so the same seed and the same messages give the same output.
 
 from __future__ import annotations
 
-import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 
 from sinus_common.joints import JOINT_NAMES, N_JOINTS, ConfigError
-from sinus_common.yaml_errors import describe
+from sinus_robot_sim.scenario_yaml import (
+    NS_PER_S,
+    entries,
+    number,
+    optional_float,
+    read_scenario_mapping,
+)
+from sinus_robot_sim.scenario_yaml import ns as _ns
 
 FloatArray = npt.NDArray[np.float64]
 
-NS_PER_S = 1_000_000_000
 
 #: Fault class of every kind: what the diagnosis has to identify.
 FAULT_CLASS: dict[str, str] = {
@@ -197,14 +200,6 @@ class FaultSpec:
         return out
 
 
-def _number(value: object) -> bool:
-    return (
-        not isinstance(value, bool)
-        and isinstance(value, int | float)
-        and math.isfinite(float(value))
-    )
-
-
 _SPEC_ATTRIBUTES = (
     "kind",
     "joint",
@@ -230,14 +225,14 @@ def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
         raise fail("kind", f"unknown kind {kind!r} (kinds: {', '.join(KINDS)})")
     if joint not in JOINT_NAMES:
         raise fail("joint", f"unknown joint {joint!r} (joints: {', '.join(JOINT_NAMES)})")
-    if not _number(onset):
+    if not number(onset):
         raise fail("onset_s", f"must be a number of seconds, got {onset!r}")
     if onset < 0:
         raise fail("onset_s", "must be >= 0")
     if m is None:
         if kind not in STUCK_AT_READING:
             raise fail("magnitude", f"missing (kind {kind}: {KIND_UNITS[kind]})")
-    elif not _number(m):
+    elif not number(m):
         raise fail("magnitude", f"must be a number ({KIND_UNITS[kind]}), got {m!r}")
     elif kind == "actuator_loss" and not 0.0 <= m <= 1.0:
         raise fail("magnitude", f"must be in [0, 1] (fraction of the command lost), got {m}")
@@ -246,7 +241,7 @@ def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
     elif kind == "encoder_scale" and m <= -1.0:
         raise fail("magnitude", f"must be > -1 (reading = (1 + m) q), got {m}")
     if duration is not None:
-        if not _number(duration):
+        if not number(duration):
             raise fail("duration_s", f"must be a number of seconds or null, got {duration!r}")
         if duration <= 0:
             raise fail("duration_s", "must be > 0 (leave it out for a permanent fault)")
@@ -257,7 +252,7 @@ def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
             raise fail("profile", f"a {kind} fault cannot be incipient (it holds a value)")
         if ramp is None:
             raise fail("ramp_s", "missing (profile incipient ramps the magnitude over ramp_s)")
-        if not _number(ramp):
+        if not number(ramp):
             raise fail("ramp_s", f"must be a number of seconds, got {ramp!r}")
         if ramp <= 0:
             raise fail("ramp_s", "must be > 0")
@@ -269,7 +264,7 @@ def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
         value = v[name]
         if value is None:
             continue
-        if not _number(value):
+        if not number(value):
             raise fail(f"intermittent.{name}", f"must be a number of seconds, got {value!r}")
         if value <= 0:
             raise fail(f"intermittent.{name}", "must be > 0")
@@ -282,23 +277,16 @@ def parse_faults(items: object, source: str | os.PathLike[str]) -> tuple[FaultSp
     ``scenarios/x.yaml: faults[2].onset_s: must be >= 0``.
     """
     src = os.fspath(source)
-    if items is None:
-        return ()
-    if not isinstance(items, list):
-        raise FaultScenarioError(src, "faults", f"must be a list of faults, got {items!r}")
     specs = []
-    for i, item in enumerate(items):
-        where = f"faults[{i}]"
-        if not isinstance(item, Mapping):
-            raise FaultScenarioError(src, where, f"must be a mapping of fields, got {item!r}")
-        for key in item:
-            if key not in _FIELDS:
-                raise FaultScenarioError(
-                    src, f"{where}.{key}", f"unknown field (fields: {', '.join(_FIELDS)})"
-                )
-        for key in ("kind", "joint", "onset_s"):
-            if key not in item:
-                raise FaultScenarioError(src, f"{where}.{key}", "missing")
+    for i, where, item in entries(
+        items,
+        src,
+        name="faults",
+        what="faults",
+        known=_FIELDS,
+        required=("kind", "joint", "onset_s"),
+        error=FaultScenarioError,
+    ):
         for key in ("kind", "joint", "profile"):
             if key == "profile" and item.get(key) is None:
                 continue  # absent or null: abrupt
@@ -342,19 +330,15 @@ def parse_faults(items: object, source: str | os.PathLike[str]) -> tuple[FaultSp
                 kind=values["kind"],
                 joint=values["joint"],
                 onset_s=float(values["onset_s"]),
-                magnitude=_optional_float(values["magnitude"]),
-                duration_s=_optional_float(values["duration_s"]),
+                magnitude=optional_float(values["magnitude"]),
+                duration_s=optional_float(values["duration_s"]),
                 profile=values["profile"],
-                ramp_s=_optional_float(values["ramp_s"]),
-                on_s=_optional_float(on_s),
-                off_s=_optional_float(off_s),
+                ramp_s=optional_float(values["ramp_s"]),
+                on_s=optional_float(on_s),
+                off_s=optional_float(off_s),
             )
         )
     return tuple(specs)
-
-
-def _optional_float(value: Any) -> float | None:
-    return None if value is None else float(value)
 
 
 def load_scenario_faults(path: str | os.PathLike[str]) -> tuple[FaultSpec, ...]:
@@ -365,32 +349,6 @@ def load_scenario_faults(path: str | os.PathLike[str]) -> tuple[FaultSpec, ...]:
     """
     src, data = read_scenario_mapping(path, FaultScenarioError)
     return parse_faults(data.get("faults"), src)
-
-
-def read_scenario_mapping(
-    path: str | os.PathLike[str], error: type[FaultScenarioError]
-) -> tuple[str, Mapping[str, Any]]:
-    """(path as str, top-level mapping) of a scenario file ({} for an empty one); `error`
-    (FaultScenarioError or a subclass) names the file for an unreadable file, invalid YAML
-    or a top level that is not a mapping."""
-    src = os.fspath(path)
-    try:
-        text = Path(src).read_text()
-    except OSError as exc:
-        raise error(src, "<file>", f"cannot read: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise error(src, "<yaml>", f"not valid YAML: {describe(exc)}") from exc
-    if data is None:
-        return src, {}
-    if not isinstance(data, Mapping):
-        raise error(src, "<top level>", "must be a mapping of fields")
-    return src, data
-
-
-def _ns(seconds: float) -> int:
-    return round(seconds * NS_PER_S)
 
 
 class _Timing:
@@ -505,11 +463,7 @@ class FaultInjector:
         """The motor torques the drives apply for the commanded ``u`` [N*m]."""
         out = _joint_array(u, "u")
         t = _ns(t_s)
-        for spec, timing in zip(self.faults, self._timing, strict=True):
-            if spec.fault_class != "actuator" or not timing.active(t):
-                continue
-            j = spec.joint_index
-            m = float(spec.magnitude or 0.0)
+        for spec, timing, j, m in self._acting("actuator", t):
             r, _ = timing.ramp_factor(t)
             if spec.kind == "actuator_loss":
                 out[j] *= 1.0 - r * m
@@ -529,11 +483,7 @@ class FaultInjector:
         v_out = _joint_array(v, "v")
         tau_out = _joint_array(tau, "tau")
         t = _ns(t_s)
-        for spec, timing in zip(self.faults, self._timing, strict=True):
-            if spec.fault_class != "sensor" or not timing.active(t):
-                continue
-            j = spec.joint_index
-            m = float(spec.magnitude or 0.0)
+        for spec, timing, j, m in self._acting("sensor", t):
             r, dr = timing.ramp_factor(t)
             kind = spec.kind
             if kind == "encoder_bias":
@@ -559,6 +509,15 @@ class FaultInjector:
             elif kind == "torque_noise":
                 tau_out[j] += r * m * self._rng[spec.index].standard_normal()
         return q_out, v_out, tau_out
+
+    def _acting(
+        self, fault_class: str, t_ns: int
+    ) -> Iterator[tuple[FaultSpec, _Timing, int, float]]:
+        """(spec, timing, joint index, magnitude) of each fault of `fault_class` active at
+        t_ns, in scenario order."""
+        for spec, timing in zip(self.faults, self._timing, strict=True):
+            if spec.fault_class == fault_class and timing.active(t_ns):
+                yield spec, timing, spec.joint_index, float(spec.magnitude or 0.0)
 
     def _hold(self, index: int, window: int, value: float) -> float:
         held = self._held.get(index)

@@ -34,7 +34,6 @@ With no link faults every setpoint is delivered at once, at its own tick.
 from __future__ import annotations
 
 import heapq
-import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -42,9 +41,14 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from sinus_robot_sim.faults import FaultScenarioError, read_scenario_mapping
-
-NS_PER_S = 1_000_000_000
+from sinus_robot_sim.faults import FaultScenarioError
+from sinus_robot_sim.scenario_yaml import (
+    entries,
+    number,
+    optional_float,
+    read_scenario_mapping,
+)
+from sinus_robot_sim.scenario_yaml import ns as _ns
 
 #: Link fault kinds and the parameter fields each one takes (all required).
 LINK_KINDS: dict[str, tuple[str, ...]] = {
@@ -118,18 +122,6 @@ class LinkFault:
         return out
 
 
-def _ns(seconds: float) -> int:
-    return round(seconds * NS_PER_S)
-
-
-def _number(value: object) -> bool:
-    return (
-        not isinstance(value, bool)
-        and isinstance(value, int | float)
-        and math.isfinite(float(value))
-    )
-
-
 def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
     """Check the raw values of one link fault (every field present, None when absent)."""
 
@@ -140,12 +132,12 @@ def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
     if not isinstance(kind, str) or kind not in LINK_KINDS:
         raise fail("kind", f"unknown kind {kind!r} (kinds: {', '.join(LINK_KINDS)})")
     onset, end = v["onset_s"], v["end_s"]
-    if not _number(onset):
+    if not number(onset):
         raise fail("onset_s", f"must be a number of seconds, got {onset!r}")
     if onset < 0:
         raise fail("onset_s", "must be >= 0")
     if end is not None:
-        if not _number(end):
+        if not number(end):
             raise fail("end_s", f"must be a number of seconds or null, got {end!r}")
         if end <= onset:
             raise fail("end_s", f"must be after onset_s ({onset:g} s), got {end:g}")
@@ -158,7 +150,7 @@ def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:
             continue
         if value is None:
             raise fail(name, f"missing (kind {kind}: {_kind_fields(kind)})")
-        if not _number(value):
+        if not number(value):
             raise fail(name, f"must be a number, got {value!r}")
         if name == "probability":
             if not 0.0 <= value <= 1.0:
@@ -179,24 +171,17 @@ def parse_link(items: object, source: str | os.PathLike[str]) -> tuple[LinkFault
     ``scenarios/x.yaml: link[1].probability: must be in [0, 1], got 1.5``.
     """
     src = os.fspath(source)
-    if items is None:
-        return ()
-    if not isinstance(items, list):
-        raise LinkScenarioError(src, "link", f"must be a list of link faults, got {items!r}")
     out = []
     known = (*_COMMON_FIELDS, *_PARAMETER_FIELDS)
-    for i, item in enumerate(items):
-        where = f"link[{i}]"
-        if not isinstance(item, Mapping):
-            raise LinkScenarioError(src, where, f"must be a mapping of fields, got {item!r}")
-        for key in item:
-            if key not in known:
-                raise LinkScenarioError(
-                    src, f"{where}.{key}", f"unknown field (fields: {', '.join(known)})"
-                )
-        for key in ("kind", "onset_s"):
-            if key not in item:
-                raise LinkScenarioError(src, f"{where}.{key}", "missing")
+    for i, where, item in entries(
+        items,
+        src,
+        name="link",
+        what="link faults",
+        known=known,
+        required=("kind", "onset_s"),
+        error=LinkScenarioError,
+    ):
         values = {key: item.get(key) for key in known}
         _check_fields(values, src, where)
         out.append(
@@ -204,17 +189,13 @@ def parse_link(items: object, source: str | os.PathLike[str]) -> tuple[LinkFault
                 index=i,
                 kind=str(values["kind"]),
                 onset_s=float(item["onset_s"]),
-                end_s=_optional_float(values["end_s"]),
-                delay_s=_optional_float(values["delay_s"]),
-                jitter_s=_optional_float(values["jitter_s"]),
-                probability=_optional_float(values["probability"]),
+                end_s=optional_float(values["end_s"]),
+                delay_s=optional_float(values["delay_s"]),
+                jitter_s=optional_float(values["jitter_s"]),
+                probability=optional_float(values["probability"]),
             )
         )
     return tuple(out)
-
-
-def _optional_float(value: Any) -> float | None:
-    return None if value is None else float(value)
 
 
 def load_scenario_link(path: str | os.PathLike[str]) -> tuple[LinkFault, ...]:

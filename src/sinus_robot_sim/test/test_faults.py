@@ -219,16 +219,7 @@ def test_load_names_the_file(tmp_path: Path) -> None:
     )
     with pytest.raises(FaultScenarioError, match=r"broken\.yaml: faults\[0\]\.joint: unknown"):
         load_scenario_faults(path)
-    path.write_text("faults: [\n")
-    with pytest.raises(FaultScenarioError, match=r"broken\.yaml: <yaml>: not valid YAML"):
-        load_scenario_faults(path)
-    path.write_text("- 1\n")
-    with pytest.raises(FaultScenarioError, match=r"broken\.yaml: <top level>: must be a mapping"):
-        load_scenario_faults(path)
-    with pytest.raises(FaultScenarioError, match=r"nothere\.yaml: <file>: cannot read"):
-        load_scenario_faults(tmp_path / "nothere.yaml")
-    path.write_text("description: no faults field\n")
-    assert load_scenario_faults(path) == ()
+    # The file's own errors: test_scenario_yaml.
 
 
 def test_programmatic_specs_are_checked_too() -> None:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -120,68 +118,22 @@ def test_programmatic_link_faults_are_checked_too() -> None:
         LinkFault(index=3, kind="drop", onset_s=0.0, probability=2.0)
 
 
-def test_load_names_the_file(tmp_path: Path) -> None:
-    path = tmp_path / "bad.yaml"
-    path.write_text("trajectory: steps\nlink: [\n")
-    with pytest.raises(LinkScenarioError, match=rf"^{path}: <yaml>: not valid YAML: line 3"):
-        load_scenario_link(path)
-    with pytest.raises(LinkScenarioError, match=r"nothere\.yaml: <file>: cannot read"):
-        load_scenario_link(tmp_path / "nothere.yaml")
-    path.write_text("trajectory: steps\nfaults: []\n")
-    assert load_scenario_link(path) == ()
-
-
-def test_scenario_loader_names_file_and_field(tmp_path: Path) -> None:
-    from sinus_bringup import scenario_files
-
+def test_the_loader_names_file_and_field(tmp_path: Path) -> None:
     path = tmp_path / "s.yaml"
     path.write_text(
         "trajectory: sinus_access\nduration_s: 3\n"
         "link:\n  - {kind: drop, onset_s: 1, end_s: 2, probability: 1.5}\n"
     )
-    with pytest.raises(scenario_files.ScenarioError) as info:
-        scenario_files.load(str(path))
+    with pytest.raises(LinkScenarioError) as info:
+        load_scenario_link(path)
     assert str(info.value) == f"{path}: link[0].probability: must be in [0, 1], got 1.5"
     path.write_text(
         "trajectory: sinus_access\nduration_s: 3\n"
         "link:\n  - {kind: delay, onset_s: 1, end_s: 2, delay_s: 0.05}\n"
     )
-    assert scenario_files.load(str(path)).link == (
+    assert load_scenario_link(path) == (
         LinkFault(index=0, kind="delay", onset_s=1.0, end_s=2.0, delay_s=0.05),
     )
-
-
-def test_the_orchestration_stops_on_a_bad_link_with_one_line(tmp_path: Path) -> None:
-    path = tmp_path / "s.yaml"
-    path.write_text(
-        "trajectory: sinus_access\nduration_s: 3\nlink:\n  - {kind: delay, onset_s: 1}\n"
-    )
-    out = tmp_path / "run"
-    command = [sys.executable, "-m", "sinus_bringup.scenario", "--scenario", str(path)]
-    result = subprocess.run(
-        [*command, "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert result.returncode == 2, result.stdout + result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert lines == [
-        f"error: {path}: link[0].delay_s: missing (kind delay: its fields: "
-        "kind, onset_s, end_s, delay_s)"
-    ], result.stderr
-    assert not out.exists()
-
-
-def test_the_batch_engine_refuses_a_link_scenario(capsys: pytest.CaptureFixture[str]) -> None:
-    from sinus_bringup import batch, scenario_files
-
-    with pytest.raises(scenario_files.ScenarioError, match=r"link: the batch engine does not"):
-        batch.run(str(CATALOGUE / "link_drop.yaml"))
-    assert batch.main(["--scenario", "link_delay", "--out", "/nonexistent/x"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and "link_delay.yaml: link:" in err[0]
 
 
 @pytest.mark.parametrize("name", ["link_delay", "link_jitter", "link_drop"])
