@@ -31,9 +31,10 @@ def truth_array(
     array.header.stamp = time_msg(t_ns)
     for joint in truth:
         level = DiagnosticStatus.ERROR[0] if joint.faulty else DiagnosticStatus.OK[0]
+        values: dict[str, object] = dict(joint.values())
         array.status.append(
             diagnostic_status(
-                f"fault truth: {joint.joint}", joint.joint, level, joint.message, joint.values()
+                f"fault truth: {joint.joint}", joint.joint, level, joint.message, values
             )
         )
     if link is not None:

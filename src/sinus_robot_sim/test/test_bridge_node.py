@@ -26,8 +26,10 @@ from sinus_common import contract
 from sinus_common.conversions import joint_state, stamp_ns
 from sinus_common.domains import ros_environment
 from sinus_common.joints import JOINT_NAMES
+from sinus_common.params import fields
 from sinus_common.testing import build_node
 from sinus_robot_sim.bridge_node import BridgeNode
+from sinus_robot_sim.params import BridgeConfig
 
 CATALOGUE = Path(__file__).resolve().parents[1] / "config" / "scenarios"
 DT_NS = 2_000_000  # 500 Hz lock-step stamps
@@ -61,6 +63,15 @@ def truth_table(array: DiagnosticArray) -> dict[str, tuple[int, str, dict[str, s
         s.hardware_id: (s.level[0], s.message, {kv.key: kv.value for kv in s.values})
         for s in array.status
     }
+
+
+def test_every_bridge_config_field_is_a_parameter_with_its_default(rclpy_context: Any) -> None:
+    bridge = build_node(BridgeNode, rclpy_context)
+    for name, default, info in fields(BridgeConfig):
+        assert bridge.get_parameter(name).value == default, name
+        descriptor = bridge.describe_parameter(name)
+        assert descriptor.description == info.description and descriptor.read_only, name
+    bridge.destroy_node()
 
 
 def test_without_a_scenario_everything_passes_unchanged(bridge_of: Callable[..., Any]) -> None:

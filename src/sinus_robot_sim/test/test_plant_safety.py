@@ -24,8 +24,10 @@ from std_srvs.srv import Trigger
 
 from sinus_common import contract
 from sinus_common.conversions import joint_state, stamp_ns
+from sinus_common.params import fields
 from sinus_common.testing import build_node, capture
 from sinus_robot_sim.dynamics import load_plant_params
+from sinus_robot_sim.params import PlantConfig
 from sinus_robot_sim.plant_node import (
     COMMANDS_STATUS,
     INPUT_STATUS,
@@ -139,6 +141,17 @@ def test_the_safety_parameters_are_declared_with_ranges(rclpy_context: Any) -> N
         assert descriptor.description, name
         (span,) = descriptor.floating_point_range
         assert (span.from_value, span.to_value) == (low, high), name
+    cap.close()
+
+
+def test_every_plant_config_field_is_a_parameter_with_its_default(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context, use_sim_time=False, seed=0)
+    for name, default, info in fields(PlantConfig):
+        value = cap.node.get_parameter(name).value
+        assert (tuple(value) if isinstance(default, tuple) else value) == default, name
+        descriptor = cap.node.describe_parameter(name)
+        assert descriptor.description == info.description and descriptor.read_only, name
+    assert cap.node.config == PlantConfig()
     cap.close()
 
 
