@@ -200,17 +200,7 @@ class FaultSpec:
         return out
 
 
-_SPEC_ATTRIBUTES = (
-    "kind",
-    "joint",
-    "onset_s",
-    "magnitude",
-    "duration_s",
-    "profile",
-    "ramp_s",
-    "on_s",
-    "off_s",
-)
+_SPEC_ATTRIBUTES = (*_FIELDS[:-1], "on_s", "off_s")  # intermittent flattened
 
 
 def _check_fields(v: Mapping[str, Any], source: str, where: str) -> None:

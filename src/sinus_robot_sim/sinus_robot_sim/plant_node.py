@@ -45,26 +45,13 @@ from sinus_common.conversions import (
 )
 from sinus_common.joints import N_JOINTS, ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_robot_sim import stepper
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.kinematics import joint_frames, tip_pose
 from sinus_robot_sim.params import PlantConfig
 from sinus_robot_sim.ranges import input_range
 from sinus_robot_sim.slave import seeded_slave_from, step_period_ns
-from sinus_robot_sim.stepper import (
-    COMMANDS_STATUS,
-    INPUT_STATUS,
-    Action,
-    Dropped,
-    Log,
-    Now,
-    Pace,
-    PlantStepper,
-    PublishDiagnostics,
-    PublishState,
-    Step,
-)
-
-__all__ = ["COMMANDS_STATUS", "INPUT_STATUS", "PlantNode", "main"]
+from sinus_robot_sim.stepper import Now, PlantStepper
 
 
 class PlantNode(GraphNode):
@@ -184,10 +171,10 @@ class PlantNode(GraphNode):
     def poll_intruders(self) -> None:
         self.act(self.core.poll_intruders(self.now(), self.publisher_query))
 
-    def act(self, actions: Sequence[Action]) -> None:
+    def act(self, actions: Sequence[stepper.Action]) -> None:
         """Carry out the core's actions, in order."""
         for action in actions:
-            if isinstance(action, Step):
+            if isinstance(action, stepper.Step):
                 dt = self.dt_ns * 1e-9
                 if action.tau is None:
                     self.plant.step(np.zeros(N_JOINTS), dt, brake=True)
@@ -195,22 +182,22 @@ class PlantNode(GraphNode):
                 else:
                     self.plant.step(action.tau, dt)
                     self.tau = action.tau
-            elif isinstance(action, PublishState):
+            elif isinstance(action, stepper.PublishState):
                 self.publish_state(action.t_ns, action.step_index)
-            elif isinstance(action, PublishDiagnostics):
+            elif isinstance(action, stepper.PublishDiagnostics):
                 self.publish_diagnostics(action)
-            elif isinstance(action, Pace):
+            elif isinstance(action, stepper.Pace):
                 if action.on:
                     self.pace_timer.reset()
                 else:
                     self.pace_timer.cancel()
-            elif isinstance(action, Dropped):
+            elif isinstance(action, stepper.Dropped):
                 self.dropped[action.topic] += 1
                 self.get_logger().warning(action.text, throttle_duration_sec=1.0)
             else:
                 self.log(action)
 
-    def log(self, entry: Log) -> None:
+    def log(self, entry: stepper.Log) -> None:
         # rclpy ties a severity and its filters to the line that logs: one line each.
         logger = self.get_logger()
         if entry.level == "info":
@@ -234,7 +221,7 @@ class PlantNode(GraphNode):
         if step_index % self.config.backbone_every == 0:
             self.pub_backbone(backbone_markers(t, joint_frames(q), contract.BASE_FRAME))
 
-    def publish_diagnostics(self, action: PublishDiagnostics) -> None:
+    def publish_diagnostics(self, action: stepper.PublishDiagnostics) -> None:
         array = DiagnosticArray()
         array.header.stamp = time_msg(action.stamp_ns)
         for name, level, message, values in action.statuses:

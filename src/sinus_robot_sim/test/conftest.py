@@ -19,6 +19,8 @@ Q = np.array([0.010, 0.3, 1.2, 0.5])
 V = np.array([0.004, -0.1, 0.2, 0.05])
 TAU = np.array([0.0011, -0.0004, 0.0003, 0.00005])
 U = np.array([0.001, -0.0005, 0.0002, 0.0001])
+#: The bridge's publish functions, in the order of CapturedBridge's lists.
+PUBLISHERS = ("pub_setpoint", "pub_command", "pub_measured", "pub_truth", "pub_diagnostics")
 
 
 class CapturedBridge:
@@ -33,14 +35,8 @@ class CapturedBridge:
         self.measured: list[JointState] = []
         self.truth: list[DiagnosticArray] = []
         self.diagnostics: list[DiagnosticArray] = []
-        capture(
-            self.node,
-            pub_setpoint=self.setpoints,
-            pub_command=self.commands,
-            pub_measured=self.measured,
-            pub_truth=self.truth,
-            pub_diagnostics=self.diagnostics,
-        )
+        sinks = (self.setpoints, self.commands, self.measured, self.truth, self.diagnostics)
+        capture(self.node, **dict(zip(PUBLISHERS, sinks, strict=True)))
 
     def setpoint(self, t_ns: int, q: np.ndarray = Q) -> JointState:
         msg = joint_state(t_ns, q, V)

@@ -1,20 +1,20 @@
 """What the bridge decides, driven with plain data (no rclpy, no DDS): who may be relayed,
 the faults at scenario time, the master link's delivery, and when truth and the input
-status are due. Expected values are derived by hand from the rules in bridge_core.py."""
+status are due (messages are plain JointStates). Expected values are derived by hand
+from the rules in bridge_core.py."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+from sensor_msgs.msg import JointState
 
 from sinus_common import contract
-from sinus_common.conversions import MessageError
-from sinus_common.joints import JOINT_NAMES
+from sinus_common.conversions import MessageError, joint_state
 from sinus_common.params import from_mapping
 from sinus_robot_sim.bridge_core import BridgeCore, ready_text
 from sinus_robot_sim.faults import FaultSpec
@@ -34,31 +34,8 @@ MEASURED = contract.PLANT_MEASURED_JS.name
 OK, WARN = 0, 1
 
 
-@dataclass
-class Stamp:
-    sec: int
-    nanosec: int
-
-
-@dataclass
-class Header:
-    stamp: Stamp
-
-
-@dataclass
-class Joints:
-    """What the bridge's gates read of a JointState."""
-
-    header: Header
-    position: list[float] = field(default_factory=list)
-    velocity: list[float] = field(default_factory=list)
-    effort: list[float] = field(default_factory=list)
-    name: list[str] = field(default_factory=lambda: list(JOINT_NAMES))
-
-
-def joints(t_ns: int, **channels: np.ndarray) -> Joints:
-    values = {k: [float(x) for x in v] for k, v in channels.items()}
-    return Joints(Header(Stamp(t_ns // S, t_ns % S)), **values)
+def joints(t_ns: int, **channels: np.ndarray) -> JointState:
+    return joint_state(t_ns, **channels)
 
 
 def core(

@@ -28,12 +28,9 @@ from sinus_common.params import fields
 from sinus_common.testing import build_node, capture
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.params import PlantConfig
-from sinus_robot_sim.plant_node import (
-    COMMANDS_STATUS,
-    INPUT_STATUS,
-    PlantNode,
-)
+from sinus_robot_sim.plant_node import PlantNode
 from sinus_robot_sim.slave import default_plant_path, seeded_slave
+from sinus_robot_sim.stepper import COMMANDS_STATUS, INPUT_STATUS
 
 DT_NS = 2_000_000  # 500 Hz
 DT = DT_NS * 1e-9
@@ -105,6 +102,15 @@ class Captured:
 
     def command(self, k: int, tau: np.ndarray = TAU) -> None:
         self.node.on_command(joint_state(k * DT_NS, effort=tau))
+
+    def tick(self, after_ns: int) -> None:
+        """Real time: the step timer fires `after_ns` later on the node's clock."""
+        self.now_ns += after_ns
+        self.node.on_timer()
+
+    def now_command(self, tau: np.ndarray) -> None:
+        """Real time: a command stamped with the node's clock."""
+        self.node.on_command(joint_state(self.now_ns, effort=tau))
 
     def status(self, name: str, index: int = -1) -> tuple[int, str, dict[str, str]]:
         status = next(s for s in self.diagnostics[index].status if s.name == name)
@@ -252,9 +258,9 @@ def test_no_stamp_can_make_the_real_command_look_old(rclpy_context: Any) -> None
 def test_realtime_a_bad_command_never_reaches_the_plant(rclpy_context: Any) -> None:
     cap, twin = started(rclpy_context, use_sim_time=False)
     cap.now_ns += 1_000_000
-    cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
+    cap.now_command(TAU)
     cap.now_ns += 1_000_000
-    cap.node.on_command(joint_state(cap.now_ns, effort=NAN))
+    cap.now_command(NAN)
     cap.node.on_command(joint_state(cap.now_ns + 10**9, effort=TAU2))  # 1 s in the future
     cap.node.on_timer()
     twin.step(TAU)  # the last good command, not the NaN nor the future one
@@ -350,23 +356,19 @@ def test_lockstep_a_late_command_ends_the_pace_and_the_plant_waits_again(
 def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(rclpy_context: Any) -> None:
     cap, twin = started(rclpy_context, use_sim_time=False)
     assert cap.status(COMMANDS_STATUS)[0] == OK
-    cap.now_ns += 1_000_000
-    cap.node.on_timer()  # no command yet: braked
+    cap.tick(1_000_000)  # no command yet: braked
     twin.step(None)
-    cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
-    cap.now_ns += 2_000_000
-    cap.node.on_timer()
+    cap.now_command(TAU)
+    cap.tick(2_000_000)
     twin.step(TAU)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
-    cap.now_ns += 29_000_000  # 31 ms after the last command
-    cap.node.on_timer()
+    cap.tick(29_000_000)  # 31 ms after the last command
     twin.step(None)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     level, message, _ = cap.status(COMMANDS_STATUS)
     assert (level, message) == (STALE, "no commands for 31 ms (limit 30 ms): braking")
-    cap.node.on_command(joint_state(cap.now_ns, effort=TAU2))
-    cap.now_ns += 2_000_000
-    cap.node.on_timer()
+    cap.now_command(TAU2)
+    cap.tick(2_000_000)
     twin.step(TAU2)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert cap.status(COMMANDS_STATUS)[:2] == (OK, "applying commands")
@@ -481,25 +483,23 @@ def test_a_restarted_controller_is_taken_over_without_an_alarm(rclpy_context: An
 
 def test_realtime_an_intruder_on_the_plant_input_makes_it_brake(rclpy_context: Any) -> None:
     cap, twin = started(rclpy_context, use_sim_time=False)
-    cap.node.on_command(joint_state(cap.now_ns, effort=TAU))
+    cap.now_command(TAU)
     cap.graph[contract.PLANT_SERVO_JF.name].append("/ns/fuzzer")
     cap.node.poll_intruders()
     assert "/slave/plant/servo_jf: /ns/fuzzer (expected bridge)" in cap.status(COMMANDS_STATUS)[1]
     for _ in range(2):
         cap.now_ns += 2_000_000
-        cap.node.on_command(joint_state(cap.now_ns, effort=TAU2))  # ignored
+        cap.now_command(TAU2)  # ignored
         cap.node.on_timer()
         twin.step(None)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert cap.core.ignored_commands == 2
     cap.graph[contract.PLANT_SERVO_JF.name].remove("/ns/fuzzer")
     cap.node.poll_intruders()
-    cap.now_ns += 2_000_000
-    cap.node.on_timer()  # nothing fresh since the intruder left: still braked
+    cap.tick(2_000_000)  # nothing fresh since the intruder left: still braked
     twin.step(None)
-    cap.node.on_command(joint_state(cap.now_ns, effort=TAU2))
-    cap.now_ns += 2_000_000
-    cap.node.on_timer()
+    cap.now_command(TAU2)
+    cap.tick(2_000_000)
     twin.step(TAU2)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert cap.status(COMMANDS_STATUS)[0] == OK

@@ -1,21 +1,21 @@
 """The plant's stepping and braking machine, driven with plain data (no rclpy, no DDS).
 
-Commands are plain objects with a header stamp, joint names and efforts; the clocks are
+Commands are JointState messages (plain data: no node, no context); the clocks are
 integers; every expected action list is derived by hand from the rules in stepper.py.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
+from sensor_msgs.msg import JointState
 
 from sinus_common import contract
-from sinus_common.joints import JOINT_NAMES
+from sinus_common.conversions import joint_state
 from sinus_common.params import from_mapping
 from sinus_robot_sim.params import PlantConfig
 from sinus_robot_sim.stepper import (
@@ -42,28 +42,8 @@ PLANT_IN = contract.PLANT_SERVO_JF.name
 CONTROLLER_OUT = contract.SERVO_JF.name
 
 
-@dataclass
-class Stamp:
-    sec: int
-    nanosec: int
-
-
-@dataclass
-class Header:
-    stamp: Stamp
-
-
-@dataclass
-class Command:
-    """What the core reads of a JointState: the stamp, the names, the efforts."""
-
-    header: Header
-    effort: list[float]
-    name: list[str] = field(default_factory=lambda: list(JOINT_NAMES))
-
-
-def command(t_ns: int, tau: np.ndarray = TAU) -> Command:
-    return Command(Header(Stamp(t_ns // S, t_ns % S)), [float(v) for v in tau])
+def command(t_ns: int, tau: np.ndarray = TAU) -> JointState:
+    return joint_state(t_ns, effort=tau)
 
 
 def healthy(topic: str) -> list[str]:
