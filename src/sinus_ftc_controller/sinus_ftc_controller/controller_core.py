@@ -4,8 +4,9 @@ The controller node and the batch engine (`sinus_bringup.batch`) share this, so 
 its setpoint and the observer's estimates give the same command in the graph and in
 process:
 
-* `build_law`: the control law (`flc`, eq. 33; `oflc`, eq. 34; `adaptive`, eqs. 35-36)
-  from the node's parameters, on the nominal model;
+* `build_controller(config, nominal)`: the law and its `ControllerCore` from the node's
+  parameter struct (`params.ControllerConfig`), on the nominal model; `build_law`: the
+  control law (`flc`, eq. 33; `oflc`, eq. 34; `adaptive`, eqs. 35-36) from options;
 * `ControllerCore.command`: the desired acceleration as the finite difference of
   successive setpoint velocities (JointState carries no acceleration), the step's dt
   from successive state stamps, the law (with the estimates; without them, for the
@@ -26,6 +27,7 @@ And the node's fail-safe pieces, pure so that the batch engine can use them too:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +46,9 @@ from sinus_ftc_controller.oflc import (
     ObserverBasedFlc,
 )
 from sinus_robot_sim.dynamics import PlantParams
+
+if TYPE_CHECKING:  # params imports this module's names
+    from sinus_ftc_controller.params import ControllerConfig
 
 FloatArray = npt.NDArray[np.float64]
 ControlLaw = FeedbackLinearizationController | ObserverBasedFlc | AdaptiveFuzzyOflc
@@ -103,6 +108,35 @@ def build_law(
     if kind == "oflc":
         return ObserverBasedFlc(config, nominal)
     return AdaptiveFuzzyOflc(config, nominal, adaptive)
+
+
+def law_from_config(config: ControllerConfig, nominal: PlantParams) -> ControlLaw:
+    """The control law `config.controller` with the struct's options (as the node)."""
+    return build_law(
+        config.controller,
+        nominal,
+        kp=config.kp,
+        kd=config.kd,
+        ki=config.ki,
+        integral_limit=config.integral_limit,
+        fuzzy_inputs=config.fuzzy_inputs,
+        error_full_scale=config.fuzzy_error_full_scale,
+        change_full_scale=config.fuzzy_change_full_scale,
+        alpha_reference=config.alpha_reference,
+        alpha_smoothing_s=config.alpha_smoothing_s,
+    )
+
+
+def build_controller(config: ControllerConfig, nominal: PlantParams) -> ControllerCore:
+    """The node's ControllerCore for `config` (law, dither, seed) on the nominal model:
+    what the batch engine builds to compute the graph's commands bit for bit."""
+    return ControllerCore(
+        law_from_config(config, nominal),
+        nominal.max_torque,
+        dither_nm=config.dither_nm,
+        seed=config.seed,
+        dither_hold_steps=config.dither_hold_steps,
+    )
 
 
 class ControllerCore:

@@ -11,14 +11,16 @@ should track.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+import yaml
+from ftc_harness import EPOCH, MASTER_SETPOINT, SLAVE_SETPOINT, ControllerHarness, effort, stamp
 from numpy.testing import assert_allclose, assert_array_equal
 
+from sinus_common.conversions import joint_state
 from sinus_ftc_controller.controller_core import (
     ControllerCore,
     HoldReference,
@@ -28,6 +30,7 @@ from sinus_ftc_controller.controller_core import (
 )
 from sinus_robot_sim.dynamics import load_plant_params
 
+SCENARIOS = Path(__file__).resolve().parents[2] / "sinus_robot_sim" / "config" / "scenarios"
 PLANT_YAML = Path(__file__).resolve().parents[2] / "sinus_robot_sim" / "config" / "plant.yaml"
 DT_NS = 2_000_000  # 500 Hz
 MS = 1_000_000
@@ -190,88 +193,17 @@ def test_link_monitor_real_time_gaps_late_and_reordered() -> None:
 # --- the node --------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def domain() -> Iterator[int]:
-    processes = pytest.importorskip("sinus_bringup.processes")
-    with processes.isolated_domain() as domain_id:
-        yield domain_id
-
-
-@pytest.fixture
-def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    rclpy = pytest.importorskip("rclpy")
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    yield ctx
-    ctx.try_shutdown()
-
-
-SLAVE_SETPOINT = "/slave/setpoint_js"
-MASTER_SETPOINT = "/master/setpoint_js"
-EPOCH = 1_700_000_000.0
-
-
-class Captured:
-    """A controller node with list publishers, fake clocks and a fake graph query."""
-
-    def __init__(self, context: Any, **params: Any) -> None:
-        from rclpy.parameter import Parameter
-
-        from sinus_ftc_controller.controller_node import ControllerNode
-
-        params.setdefault("use_sim_time", True)
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = ControllerNode(context=context, parameter_overrides=overrides)
-        self.commands: list[Any] = []
-        self.gains: list[Any] = []
-        self.diagnostics: list[Any] = []
-        for attr, sink in (
-            ("pub_command", self.commands),
-            ("pub_gains", self.gains),
-            ("pub_diag", self.diagnostics),
-        ):
-            setattr(self.node, attr, sink.append)
-        self.wall = 100.0  # steady seconds
-        self.now = 0  # node clock, ns
-        self.publishers: dict[str, list[str]] = {
-            MASTER_SETPOINT: ["/master"],
-            SLAVE_SETPOINT: ["/bridge"],
-        }
-        self.node.wall_clock = lambda: self.wall
-        self.node.wall_time = lambda: EPOCH + self.wall
-        self.node.now_ns = lambda: self.now
-        self.node.publisher_query = lambda topic: list(self.publishers.get(topic, []))
-
-    def close(self) -> None:
-        self.node.destroy_node()
+class Captured(ControllerHarness):
+    """The node with stamps in ns; setpoints default to (Q_D, QD_D), states to HOME at rest."""
 
     def state(self, t: int, q: np.ndarray = HOME, qd: np.ndarray = ZERO) -> None:
-        from sinus_common.conversions import joint_state
-
         self.node.on_state(joint_state(t, q, qd, ZERO))
 
     def setpoint(self, t: int, q_d: np.ndarray = Q_D, qd_d: np.ndarray = QD_D) -> None:
-        from sinus_common.conversions import joint_state
-
         self.node.on_setpoint(joint_state(t, q_d, qd_d))
 
     def empty(self, t: int) -> None:
-        from sinus_common.conversions import joint_state
-
         self.node.on_setpoint(joint_state(t))  # names only: nothing delivered
-
-    def status(self, name: str) -> tuple[int, str, dict[str, str]]:
-        status = next(s for s in self.diagnostics[-1].status if s.name == name)
-        return status.level[0], status.message, {kv.key: kv.value for kv in status.values}
-
-
-def effort(msg: Any) -> np.ndarray:
-    return np.asarray(msg.effort)
-
-
-def stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 def moving(k: int) -> np.ndarray:
@@ -279,8 +211,8 @@ def moving(k: int) -> np.ndarray:
     return HOME + np.array([1e-5, 1e-3, -1e-3, 5e-4]) * k
 
 
-def test_node_declares_the_safety_parameters(context: Any) -> None:
-    cap = Captured(context)
+def test_node_declares_the_safety_parameters(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
     node = cap.node
     expected = {
         "setpoint_timeout_s": 0.030,
@@ -300,9 +232,9 @@ def test_node_declares_the_safety_parameters(context: Any) -> None:
 
 
 def test_nan_state_is_dropped_and_never_used_the_good_one_of_its_stamp_is(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+    cap = Captured(rclpy_context)
     node = cap.node
     cap.setpoint(0)
     bad = HOME.copy()
@@ -326,17 +258,15 @@ def test_nan_state_is_dropped_and_never_used_the_good_one_of_its_stamp_is(
 
 
 def test_bad_setpoints_with_the_same_or_a_later_stamp_do_not_block_the_real_one(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+    cap = Captured(rclpy_context)
     ref = twin(nominal)
     cap.state(0)
     nan = Q_D.copy()
     nan[0] = math.nan
     cap.setpoint(0, nan)
     cap.setpoint(5 * DT_NS, nan)  # a bad one from the future: dropped, gate unmoved
-    from sinus_common.conversions import joint_state
-
     cap.node.on_setpoint(joint_state(0, Q_D[:3], QD_D[:3], names=["translation", "x", "y"]))
     assert cap.commands == []
     cap.setpoint(0)
@@ -352,9 +282,9 @@ def test_bad_setpoints_with_the_same_or_a_later_stamp_do_not_block_the_real_one(
 
 
 def test_lockstep_empty_marker_repeats_the_last_setpoint_then_the_watchdog_holds(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+    cap = Captured(rclpy_context)
     ref = twin(nominal)
     cap.state(0, moving(0))
     cap.setpoint(0)
@@ -403,8 +333,8 @@ def test_lockstep_empty_marker_repeats_the_last_setpoint_then_the_watchdog_holds
     cap.close()
 
 
-def test_lockstep_no_setpoint_yet_holds_at_the_measurement(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+def test_lockstep_no_setpoint_yet_holds_at_the_measurement(rclpy_context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(rclpy_context)
     ref = twin(nominal)
     cap.empty(0)
     cap.state(0, moving(3))
@@ -416,9 +346,9 @@ def test_lockstep_no_setpoint_yet_holds_at_the_measurement(context: Any, nominal
 
 
 def test_lockstep_waits_for_the_first_setpoint_message_as_long_as_it_takes(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+    cap = Captured(rclpy_context)
     cap.state(0)
     cap.wall += 30.0  # the ring starting slowly is no fault
     cap.node.check_deadline()
@@ -429,9 +359,9 @@ def test_lockstep_waits_for_the_first_setpoint_message_as_long_as_it_takes(
 
 
 def test_lockstep_missing_setpoint_message_waits_once_then_answers_at_once(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+    cap = Captured(rclpy_context)
     ref = twin(nominal)
     cap.state(0)
     cap.setpoint(0)
@@ -457,12 +387,14 @@ def test_lockstep_missing_setpoint_message_waits_once_then_answers_at_once(
     assert len(cap.commands) == 4
     want = ref.command(3 * DT_NS, HOME, ZERO, Q_D + 0.001, QD_D)
     assert_array_equal(effort(cap.commands[3]), want)
-    assert cap.node.setpoint_fallbacks == 2
+    assert cap.node.supervisor.setpoint_fallbacks == 2
     cap.close()
 
 
-def test_intruder_is_reported_with_its_name_and_the_controller_holds(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context)
+def test_intruder_is_reported_with_its_name_and_the_controller_holds(
+    rclpy_context: Any, nominal
+) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(rclpy_context)
     ref = twin(nominal)
     cap.node.poll_intruders()
     cap.state(0, moving(0))
@@ -497,12 +429,10 @@ def test_intruder_is_reported_with_its_name_and_the_controller_holds(context: An
     cap.close()
 
 
-def test_an_intruders_setpoints_are_refused_from_the_first_one(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
+def test_an_intruders_setpoints_are_refused_from_the_first_one(rclpy_context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
     """Told apart by publication sequence numbers, before the graph could name it: its
     setpoint never becomes a reference, and the controller holds while it publishes."""
-    from sinus_common.conversions import joint_state
-
-    cap = Captured(context)
+    cap = Captured(rclpy_context)
     ref = twin(nominal)
     cap.state(0, moving(0))
     cap.node.on_setpoint(joint_state(0, Q_D, QD_D), 900)  # the bridge's stream
@@ -516,8 +446,11 @@ def test_an_intruders_setpoints_are_refused_from_the_first_one(context: Any, nom
     # Held (answered at once, no setpoint needed), at the position of the hold.
     want = ref.command(DT_NS, moving(1), ZERO, moving(1), ZERO, desired_acceleration=ZERO)
     assert_array_equal(effort(cap.commands[1]), want)
-    assert cap.node.latest_setpoint is not None
-    assert_array_equal(cap.node.latest_setpoint[1], Q_D), "the intruder's setpoint was used"
+    assert cap.node.supervisor.latest_setpoint is not None
+    (
+        assert_array_equal(cap.node.supervisor.latest_setpoint[1], Q_D),
+        "the intruder's setpoint was used",
+    )
     # Quiet for intruder_clear_after_s: cleared by the next poll; the bridge's go on.
     cap.wall += 0.6
     cap.node.poll_intruders()
@@ -525,8 +458,8 @@ def test_an_intruders_setpoints_are_refused_from_the_first_one(context: Any, nom
     cap.close()
 
 
-def test_a_second_master_is_seen_on_the_master_stream(context: Any) -> None:
-    cap = Captured(context)
+def test_a_second_master_is_seen_on_the_master_stream(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
     cap.node.on_watched(MASTER_SETPOINT, 40)
     assert not cap.node.intruders_present()
     cap.node.on_watched(MASTER_SETPOINT, 41)
@@ -538,8 +471,8 @@ def test_a_second_master_is_seen_on_the_master_stream(context: Any) -> None:
     cap.close()
 
 
-def test_intruder_on_the_master_topic_also_holds(context: Any) -> None:
-    cap = Captured(context)
+def test_intruder_on_the_master_topic_also_holds(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
     cap.publishers[MASTER_SETPOINT] = ["/master", "/ns/teleop_hijack"]
     cap.node.poll_intruders()
     assert cap.diagnostics, "an intruder is published at once"
@@ -550,9 +483,9 @@ def test_intruder_on_the_master_topic_also_holds(context: Any) -> None:
 
 
 def test_lockstep_state_stale_is_reported_by_the_wall_timer_without_commands(
-    context: Any,
+    rclpy_context: Any,
 ) -> None:
-    cap = Captured(context, lockstep_state_wait_s=1.0)
+    cap = Captured(rclpy_context, lockstep_state_wait_s=1.0)
     cap.state(0)
     cap.setpoint(0)
     published = len(cap.diagnostics)
@@ -572,8 +505,8 @@ def test_lockstep_state_stale_is_reported_by_the_wall_timer_without_commands(
     cap.close()
 
 
-def test_lockstep_end_of_the_run_is_not_a_stale_state(context: Any) -> None:
-    cap = Captured(context, duration_s=0.002)
+def test_lockstep_end_of_the_run_is_not_a_stale_state(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context, duration_s=0.002)
     for k in (0, 1):
         cap.state(k * DT_NS)
         cap.setpoint(k * DT_NS)
@@ -586,9 +519,9 @@ def test_lockstep_end_of_the_run_is_not_a_stale_state(context: Any) -> None:
 
 
 def test_real_time_state_watchdog_publishes_hold_commands_then_recovers(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, use_sim_time=False)
+    cap = Captured(rclpy_context, use_sim_time=False)
     ref = twin(nominal)
     t0 = 5_000 * MS
     cap.now = t0
@@ -616,12 +549,12 @@ def test_real_time_state_watchdog_publishes_hold_commands_then_recovers(
     want = ref.command(t0 + 12 * MS, moving(1), ZERO, moving(0), ZERO)
     assert_array_equal(effort(cap.commands[-1]), want)
     assert cap.status("controller: state")[0] == 0
-    assert cap.node.hold_commands == 3
+    assert cap.node.supervisor.hold_commands == 3
     cap.close()
 
 
-def test_real_time_setpoint_watchdog_holds_on_the_node_clock(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, use_sim_time=False)
+def test_real_time_setpoint_watchdog_holds_on_the_node_clock(rclpy_context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(rclpy_context, use_sim_time=False)
     ref = twin(nominal)
     t0 = 5_000 * MS
     cap.now = t0
@@ -651,8 +584,10 @@ def test_real_time_setpoint_watchdog_holds_on_the_node_clock(context: Any, nomin
     cap.close()
 
 
-def test_real_time_reordered_setpoint_is_a_link_fault_not_bad_input(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, use_sim_time=False)
+def test_real_time_reordered_setpoint_is_a_link_fault_not_bad_input(
+    rclpy_context: Any, nominal
+) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(rclpy_context, use_sim_time=False)
     ref = twin(nominal)
     t0 = 5_000 * MS
     cap.now = t0 + 1 * MS
@@ -686,17 +621,15 @@ def test_real_time_reordered_setpoint_is_a_link_fault_not_bad_input(context: Any
     cap.close()
 
 
-def test_node_with_nothing_wrong_computes_what_the_batch_engine_does(context: Any) -> None:
+def test_node_with_nothing_wrong_computes_what_the_batch_engine_does(rclpy_context: Any) -> None:
     """The gates, watchdogs and hold leave a healthy lock-step run's commands bit for bit
     what the batch engine computes (which test_batch_matches_ros holds to the graph)."""
-    batch = pytest.importorskip("sinus_bringup.batch")
-    from sinus_bringup import scenario_files
-    from sinus_common.conversions import joint_state
-
-    sc = scenario_files.load("actuator_sensor")
-    result = batch.run(sc, controller="adaptive", seed=7, duration_s=0.3)
+    batch = pytest.importorskip("sinus_bringup.batch")  # the engine, where it is installed
+    scenario = SCENARIOS / "actuator_sensor.yaml"
+    dither_nm = [float(d) for d in yaml.safe_load(scenario.read_text()).get("dither_nm", [0.0] * 4)]
+    result = batch.run(str(scenario), controller="adaptive", seed=7, duration_s=0.3)
     a = result.arrays
-    cap = Captured(context, controller="adaptive", seed=7, dither_nm=list(sc.dither_nm))
+    cap = Captured(rclpy_context, controller="adaptive", seed=7, dither_nm=dither_nm)
     node = cap.node
     for k, t in enumerate(a["stamps"].tolist()):
         arrivals = [
@@ -726,14 +659,14 @@ def test_node_with_nothing_wrong_computes_what_the_batch_engine_does(context: An
     got = np.array([effort(m) for m in cap.commands])
     assert_array_equal(got, a["command"])
     assert_array_equal(np.array([g.position for g in cap.gains]), a["gain_scale"])
-    assert cap.node.fallbacks == 0 and cap.node.hold.holds == 0
+    assert cap.node.supervisor.fallbacks == 0 and cap.node.supervisor.hold.holds == 0
     for name in ("setpoints", "state", "intruders", "master link", "input"):
         assert cap.status(f"controller: {name}")[0] == 0, name
     cap.close()
 
 
-def test_real_time_without_any_setpoint_no_command_and_stale(context: Any) -> None:
-    cap = Captured(context, use_sim_time=False)
+def test_real_time_without_any_setpoint_no_command_and_stale(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context, use_sim_time=False)
     t0 = 5_000 * MS
     for k in range(16):
         cap.now = t0 + k * DT_NS
@@ -748,8 +681,8 @@ def test_real_time_without_any_setpoint_no_command_and_stale(context: Any) -> No
     cap.close()
 
 
-def test_a_failing_graph_query_changes_nothing(context: Any) -> None:
-    cap = Captured(context)
+def test_a_failing_graph_query_changes_nothing(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
 
     def broken(topic: str) -> list[str]:
         raise RuntimeError("context shut down")

@@ -14,8 +14,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from ftc_harness import ControllerHarness, effort
 from numpy.testing import assert_allclose, assert_array_equal
 
+from sinus_common.conversions import joint_state
 from sinus_fdi_observer.fuzzy import table4_system
 from sinus_ftc_controller.flc import FeedbackLinearizationController
 from sinus_ftc_controller.oflc import (
@@ -366,74 +368,30 @@ def test_bad_estimates_are_named(nominal) -> None:  # type: ignore[no-untyped-de
 DT_NS = 2_000_000
 
 
-@pytest.fixture(scope="module")
-def domain() -> Iterator[int]:
-    processes = pytest.importorskip("sinus_bringup.processes")
-    with processes.isolated_domain() as domain_id:
-        yield domain_id
-
-
-@pytest.fixture
-def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    rclpy = pytest.importorskip("rclpy")
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    yield ctx
-    ctx.try_shutdown()
-
-
-class Captured:
-    """A controller node whose publishers append to lists; a fake steady clock."""
+class Captured(ControllerHarness):
+    """The node with stamps in control steps (k * DT_NS); setpoints default to HOME at
+    rest. The estimate wait is short, on the fake steady clock (`wall`)."""
 
     def __init__(self, context: Any, **params: Any) -> None:
-        from rclpy.parameter import Parameter
-
-        from sinus_ftc_controller.controller_node import ControllerNode
-
-        params.setdefault("use_sim_time", True)  # lock-step unless a test says otherwise
-        params.setdefault("lockstep_estimate_wait_s", 0.05)  # short, on the fake clock
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = ControllerNode(context=context, parameter_overrides=overrides)
-        self.commands: list[Any] = []
-        self.gains: list[Any] = []
-        self.diagnostics: list[Any] = []
-        for attr, sink in (
-            ("pub_command", self.commands),
-            ("pub_gains", self.gains),
-            ("pub_diag", self.diagnostics),
-        ):
-            setattr(self.node, attr, sink.append)
-        self.now = 100.0
-        self.node.wall_clock = lambda: self.now
+        params.setdefault("lockstep_estimate_wait_s", 0.05)
+        super().__init__(context, **params)
 
     def state(self, k: int, q: np.ndarray = HOME, qd: np.ndarray = ZERO) -> None:
-        from sinus_common.conversions import joint_state
-
         self.node.on_state(joint_state(k * DT_NS, q, qd, ZERO))
 
     def setpoint(self, k: int, q_d: np.ndarray = HOME) -> None:
-        from sinus_common.conversions import joint_state
-
         self.node.on_setpoint(joint_state(k * DT_NS, q_d, ZERO))
 
     def estimates(self, k: int, f_hat: np.ndarray, s_hat: np.ndarray) -> None:
-        from sinus_common.conversions import joint_state
-
         self.node.on_state_estimate(joint_state(k * DT_NS, HOME, ZERO, f_hat))
         self.node.on_sensor_fault_estimate(joint_state(k * DT_NS, s_hat, None, ZERO))
 
     def estimates_status(self) -> tuple[int, str]:
-        status = next(s for s in self.diagnostics[-1].status if s.name == "controller: estimates")
-        return status.level[0], status.message
+        return self.status("controller: estimates")[:2]
 
 
-def effort(msg: Any) -> np.ndarray:
-    return np.asarray(msg.effort)
-
-
-def test_node_flc_answers_at_once_and_publishes_unit_gains(context: Any) -> None:
-    cap = Captured(context)
+def test_node_flc_answers_at_once_and_publishes_unit_gains(rclpy_context: Any) -> None:
+    cap = Captured(rclpy_context)
     node = cap.node
     for name in (
         "controller",
@@ -457,9 +415,9 @@ def test_node_flc_answers_at_once_and_publishes_unit_gains(context: Any) -> None
 
 
 def test_node_oflc_waits_for_the_estimates_then_falls_back_and_recovers(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, controller="oflc")
+    cap = Captured(rclpy_context, controller="oflc")
     twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
     f_hat = np.array([0.0, 0.0, 0.0012, 0.0])
     s_hat = np.array([0.0, 0.0, 0.02, 0.0])
@@ -476,10 +434,10 @@ def test_node_oflc_waits_for_the_estimates_then_falls_back_and_recovers(
     # step 1: no estimates; nothing before the wall-clock timeout, FLC after it
     cap.state(1)
     cap.setpoint(1, q_d)
-    cap.now += 0.04
+    cap.wall += 0.04
     cap.node.check_deadline()
     assert len(cap.commands) == 1
-    cap.now += 0.02
+    cap.wall += 0.02
     cap.node.check_deadline()
     assert len(cap.commands) == 2
     want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT)
@@ -500,9 +458,9 @@ def test_node_oflc_waits_for_the_estimates_then_falls_back_and_recovers(
 
 
 def test_node_lockstep_does_not_wait_again_for_an_observer_that_went_silent(
-    context: Any, nominal
+    rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, controller="oflc")
+    cap = Captured(rclpy_context, controller="oflc")
     twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
     f_hat = np.array([0.0, 0.0, 0.0012, 0.0])
     s_hat = np.array([0.0, 0.0, 0.02, 0.0])
@@ -514,7 +472,7 @@ def test_node_lockstep_does_not_wait_again_for_an_observer_that_went_silent(
     # step 1: the observer stops; answered by the FLC after the wall-clock wait
     cap.state(1)
     cap.setpoint(1, q_d)
-    cap.now += 0.06
+    cap.wall += 0.06
     cap.node.check_deadline()
     assert len(cap.commands) == 2
     twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT)
@@ -535,11 +493,11 @@ def test_node_lockstep_does_not_wait_again_for_an_observer_that_went_silent(
     want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT, actuator_fault=f_hat, encoder_fault=s_hat)
     assert_array_equal(effort(cap.commands[5]), want)
     assert cap.estimates_status() == (0, "observer estimates in use")
-    assert cap.node.fallbacks == 4
+    assert cap.node.supervisor.fallbacks == 4
 
 
-def test_node_adaptive_publishes_its_gain_scale(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, controller="adaptive")
+def test_node_adaptive_publishes_its_gain_scale(rclpy_context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(rclpy_context, controller="adaptive")
     twin = AdaptiveFuzzyOflc(default_flc_config(nominal.max_torque), nominal)
     q_d = HOME + np.array([2e-4, 0.02, 0.02, 0.02])
     for k in range(3):
@@ -554,7 +512,7 @@ def test_node_adaptive_publishes_its_gain_scale(context: Any, nominal) -> None: 
     # no estimates for step 3: the FLC on the measurement, base gains, scale 1
     cap.state(3)
     cap.setpoint(3, q_d)
-    cap.now += 0.051
+    cap.wall += 0.051
     cap.node.check_deadline()
     want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT, alpha=np.full(4, twin.reference))
     assert_array_equal(effort(cap.commands[3]), want)
@@ -562,8 +520,8 @@ def test_node_adaptive_publishes_its_gain_scale(context: Any, nominal) -> None: 
     assert cap.estimates_status()[0] == 1
 
 
-def test_node_real_time_uses_the_latest_estimates_while_fresh(context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
-    cap = Captured(context, controller="oflc", use_sim_time=False)
+def test_node_real_time_uses_the_latest_estimates_while_fresh(rclpy_context: Any, nominal) -> None:  # type: ignore[no-untyped-def]
+    cap = Captured(rclpy_context, controller="oflc", use_sim_time=False)
     cap.node.now_ns = lambda: 0  # the hand-made stamps are near 0, so is "now"
     twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
     f_hat = np.array([0.0, 0.0, 0.001, 0.0])
@@ -586,22 +544,24 @@ def test_node_real_time_uses_the_latest_estimates_while_fresh(context: Any, nomi
     ("params", "match"),
     [({"controller": "pid"}, "controller"), ({"fuzzy_inputs": "odd"}, "fuzzy_inputs")],
 )
-def test_node_rejects_bad_parameters(context: Any, params: dict[str, Any], match: str) -> None:
+def test_node_rejects_bad_parameters(
+    rclpy_context: Any, params: dict[str, Any], match: str
+) -> None:
     from sinus_common.node import StartupError
 
     with pytest.raises(StartupError, match=match):
-        Captured(context, **params)
+        Captured(rclpy_context, **params)
 
 
-def test_node_lockstep_deadline_timer_runs_on_the_wall_clock(context: Any) -> None:
+def test_node_lockstep_deadline_timer_runs_on_the_wall_clock(rclpy_context: Any) -> None:
     """With /clock standing still (nobody publishes it), the timer still ends the wait."""
     import time
 
     from rclpy.executors import SingleThreadedExecutor
 
-    cap = Captured(context, controller="oflc", lockstep_estimate_wait_s=0.05)
+    cap = Captured(rclpy_context, controller="oflc", lockstep_estimate_wait_s=0.05)
     cap.node.wall_clock = time.monotonic
-    executor = SingleThreadedExecutor(context=context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(cap.node)
     try:
         # step 0 with its estimates (the wait is armed by the first estimate), then
@@ -624,12 +584,12 @@ def test_node_lockstep_deadline_timer_runs_on_the_wall_clock(context: Any) -> No
     assert cap.estimates_status()[0] == 1
 
 
-def test_node_lockstep_waits_for_the_first_estimates_without_a_deadline(context: Any) -> None:
+def test_node_lockstep_waits_for_the_first_estimates_without_a_deadline(rclpy_context: Any) -> None:
     """Before the observer's first estimate a slow start-up is no fault: step 0 waits."""
-    cap = Captured(context, controller="oflc", lockstep_estimate_wait_s=0.05)
+    cap = Captured(rclpy_context, controller="oflc", lockstep_estimate_wait_s=0.05)
     cap.state(0)
     cap.setpoint(0)
-    cap.now += 10.0
+    cap.wall += 10.0
     cap.node.check_deadline()
     assert cap.commands == []
     cap.estimates(0, np.zeros(4), np.zeros(4))
