@@ -366,6 +366,10 @@ def test_bad_estimates_are_named(nominal) -> None:  # type: ignore[no-untyped-de
 # --- the controller node: waiting for the estimates, falling back, /ftc/gains ------------
 
 DT_NS = 2_000_000
+# The estimates of a deflection fault (actuator, encoder) and a setpoint off home there.
+F_HAT = np.array([0.0, 0.0, 0.0012, 0.0])
+S_HAT = np.array([0.0, 0.0, 0.02, 0.0])
+Q_D = HOME + np.array([0.0, 0.0, 0.01, 0.0])
 
 
 class Captured(ControllerHarness):
@@ -414,44 +418,46 @@ def test_node_flc_answers_at_once_and_publishes_unit_gains(rclpy_context: Any) -
     assert all(s.name != "controller: estimates" for s in cap.diagnostics[0].status)
 
 
+def step_0_with_estimates(cap: Captured, twin: ObserverBasedFlc) -> np.ndarray:
+    """Step 0: state and setpoint, then the estimates: answered with them; the command
+    the twin law computes for it."""
+    cap.state(0)
+    cap.setpoint(0, Q_D)
+    assert cap.commands == []
+    cap.estimates(0, F_HAT, S_HAT)
+    assert len(cap.commands) == 1
+    return twin.step(HOME, ZERO, Q_D, ZERO, ZERO, 0.0, actuator_fault=F_HAT, encoder_fault=S_HAT)
+
+
 def test_node_oflc_waits_for_the_estimates_then_falls_back_and_recovers(
     rclpy_context: Any, nominal
 ) -> None:  # type: ignore[no-untyped-def]
     cap = Captured(rclpy_context, controller="oflc")
     twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
-    f_hat = np.array([0.0, 0.0, 0.0012, 0.0])
-    s_hat = np.array([0.0, 0.0, 0.02, 0.0])
-    q_d = HOME + np.array([0.0, 0.0, 0.01, 0.0])
-    # step 0: state and setpoint, then the estimates: answered with them
-    cap.state(0)
-    cap.setpoint(0, q_d)
-    assert cap.commands == []
-    cap.estimates(0, f_hat, s_hat)
-    assert len(cap.commands) == 1
-    want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, 0.0, actuator_fault=f_hat, encoder_fault=s_hat)
+    want = step_0_with_estimates(cap, twin)
     assert_array_equal(effort(cap.commands[0]), want)
     assert cap.estimates_status() == (0, "observer estimates in use")
     # step 1: no estimates; nothing before the wall-clock timeout, FLC after it
     cap.state(1)
-    cap.setpoint(1, q_d)
+    cap.setpoint(1, Q_D)
     cap.wall += 0.04
     cap.node.check_deadline()
     assert len(cap.commands) == 1
     cap.wall += 0.02
     cap.node.check_deadline()
     assert len(cap.commands) == 2
-    want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT)
+    want = twin.step(HOME, ZERO, Q_D, ZERO, ZERO, DT)
     assert_array_equal(effort(cap.commands[1]), want)
     assert cap.estimates_status() == (1, "observer estimates stale: FLC on the measurement")
     assert list(cap.gains[-1].position) == [1.0] * 4
     # the late estimate of step 1 changes nothing; step 2's is used again: back to OK
-    cap.estimates(1, f_hat, s_hat)
+    cap.estimates(1, F_HAT, S_HAT)
     assert len(cap.commands) == 2
-    cap.estimates(2, f_hat, s_hat)  # estimates may come before the state
+    cap.estimates(2, F_HAT, S_HAT)  # estimates may come before the state
     cap.state(2)
-    cap.setpoint(2, q_d)
+    cap.setpoint(2, Q_D)
     assert len(cap.commands) == 3
-    want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT, actuator_fault=f_hat, encoder_fault=s_hat)
+    want = twin.step(HOME, ZERO, Q_D, ZERO, ZERO, DT, actuator_fault=F_HAT, encoder_fault=S_HAT)
     assert_array_equal(effort(cap.commands[2]), want)
     assert cap.estimates_status() == (0, "observer estimates in use")
     assert [m.header.stamp.nanosec for m in cap.commands] == [0, DT_NS, 2 * DT_NS]
@@ -462,35 +468,29 @@ def test_node_lockstep_does_not_wait_again_for_an_observer_that_went_silent(
 ) -> None:  # type: ignore[no-untyped-def]
     cap = Captured(rclpy_context, controller="oflc")
     twin = ObserverBasedFlc(default_flc_config(nominal.max_torque), nominal)
-    f_hat = np.array([0.0, 0.0, 0.0012, 0.0])
-    s_hat = np.array([0.0, 0.0, 0.02, 0.0])
-    q_d = HOME + np.array([0.0, 0.0, 0.01, 0.0])
-    cap.state(0)
-    cap.setpoint(0, q_d)
-    cap.estimates(0, f_hat, s_hat)
-    twin.step(HOME, ZERO, q_d, ZERO, ZERO, 0.0, actuator_fault=f_hat, encoder_fault=s_hat)
+    step_0_with_estimates(cap, twin)
     # step 1: the observer stops; answered by the FLC after the wall-clock wait
     cap.state(1)
-    cap.setpoint(1, q_d)
+    cap.setpoint(1, Q_D)
     cap.wall += 0.06
     cap.node.check_deadline()
     assert len(cap.commands) == 2
-    twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT)
+    twin.step(HOME, ZERO, Q_D, ZERO, ZERO, DT)
     # steps 2-4: still silent, each answered at once (no wait, no deadline check)
     for k in (2, 3, 4):
         cap.state(k)
-        cap.setpoint(k, q_d)
+        cap.setpoint(k, Q_D)
         assert len(cap.commands) == k + 1
-        assert_array_equal(effort(cap.commands[k]), twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT))
+        assert_array_equal(effort(cap.commands[k]), twin.step(HOME, ZERO, Q_D, ZERO, ZERO, DT))
         assert cap.estimates_status()[0] == 1
     # the observer is back (its estimate of step 4 comes late): step 5 waits for its own
-    cap.estimates(4, f_hat, s_hat)
+    cap.estimates(4, F_HAT, S_HAT)
     cap.state(5)
-    cap.setpoint(5, q_d)
+    cap.setpoint(5, Q_D)
     assert len(cap.commands) == 5
-    cap.estimates(5, f_hat, s_hat)
+    cap.estimates(5, F_HAT, S_HAT)
     assert len(cap.commands) == 6
-    want = twin.step(HOME, ZERO, q_d, ZERO, ZERO, DT, actuator_fault=f_hat, encoder_fault=s_hat)
+    want = twin.step(HOME, ZERO, Q_D, ZERO, ZERO, DT, actuator_fault=F_HAT, encoder_fault=S_HAT)
     assert_array_equal(effort(cap.commands[5]), want)
     assert cap.estimates_status() == (0, "observer estimates in use")
     assert cap.node.supervisor.fallbacks == 4
