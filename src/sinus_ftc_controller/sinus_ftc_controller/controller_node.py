@@ -1,22 +1,17 @@
 """The slave's controller: answers each measured state with one /slave/servo_jf.
 
 Laws (parameter `controller`): "flc" (eq. 33), "oflc" (eq. 34) and "adaptive" (eqs.
-35-36, Table 4), the last two fed with the diagnosis node's estimates (/fdi/state_estimate
-effort: actuator fault; /fdi/sensor_fault_estimate position: encoder fault). Setpoints
-come from /slave/setpoint_js, the master link's slave end (the bridge relays
-/master/setpoint_js there with the scenario's communication faults); /master/setpoint_js
-is heard raw, only for who sends it. Each command comes with /ftc/gains (same stamp):
-position = the PID gains' factor (1 for flc, oflc and fallback steps), velocity
-(adaptive only) = Table 4's alpha_online.
+35-36), the last two fed with the diagnosis node's estimates (/fdi/state_estimate,
+/fdi/sensor_fault_estimate). Setpoints come from /slave/setpoint_js (the bridge's relay
+of /master/setpoint_js, heard raw only for who sends it). Each command comes with
+/ftc/gains: position = the PID gains' factor, velocity (adaptive) = alpha_online.
 
 The node feeds messages and clocks to the pure pieces (`parts.build_parts`) and publishes
-what they decide: `params` (every parameter), `inputs` (a gate per subscription),
-`pairing` (lock-step pairing and its wall-clock deadlines, checked by a steady timer
-since /clock stands still while the plant waits), `supervisor` (why it holds, what the
-law tracks, the fallback without estimates), `controller_core` (the command) and
-`status` (/diagnostics). Intruders on the setpoint streams (safety.IntruderMonitor, by
-sequence numbers at once, and by name from the graph polled every `intruder_poll_s`)
-make it hold and their setpoints are refused.
+what they decide: `params` (the parameters), `inputs` (a gate per subscription),
+`pairing` (lock-step pairing and its wall-clock deadlines, on a steady timer since /clock
+stands still while the plant waits), `supervisor` (why it holds, what the law tracks,
+the fallback without estimates), `controller_core` (the command), `status`
+(/diagnostics); intruders on the setpoint streams (safety.IntruderMonitor) make it hold.
 """
 
 from __future__ import annotations
@@ -238,16 +233,7 @@ class ControllerNode(GraphNode):
         elif step.released:
             recover_s = self.supervisor.hold.recover_ns * 1e-9
             log.info(f"back to the setpoints over {recover_s:g} s")
-        t = step.stamp_ns
-        tau = self.core.command(
-            t,
-            step.q,
-            step.qd,
-            step.q_d,
-            step.qd_d,
-            step.estimates,
-            desired_acceleration=step.desired_acceleration,
-        )
+        t, tau = step.stamp_ns, step.command(self.core)
         self.pub_command(joint_state(t, effort=tau))
         self.pub_gains(joint_state(t, position=self.core.gain_scale, velocity=self.core.alpha))
 

@@ -31,7 +31,7 @@ import numpy.typing as npt
 
 from sinus_common.joints import N_JOINTS
 from sinus_common.safety import Watchdog
-from sinus_ftc_controller.controller_core import HoldReference, LinkMonitor
+from sinus_ftc_controller.controller_core import ControllerCore, HoldReference, LinkMonitor
 from sinus_ftc_controller.pairing import DELIVERED, IGNORED, MISSING, Estimates, Pair
 
 FloatArray = npt.NDArray[np.float64]
@@ -53,6 +53,18 @@ class LawInputs:
     fell_back: bool = False
     hold_began: tuple[str, ...] | None = None
     released: bool = False
+
+    def command(self, core: ControllerCore) -> FloatArray:
+        """The motor torques (4,) [N*m] the core computes from these inputs."""
+        return core.command(
+            self.stamp_ns,
+            self.q,
+            self.qd,
+            self.q_d,
+            self.qd_d,
+            self.estimates,
+            desired_acceleration=self.desired_acceleration,
+        )
 
 
 class HoldSupervisor:
