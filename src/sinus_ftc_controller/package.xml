@@ -12,13 +12,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>sinus_robot_sim</exec_depend>
   <exec_depend>sinus_fdi_observer</exec_depend>
-  <!-- params.py: the console's velocity limit is the default way back after a hold -->
-  <exec_depend>sinus_master_input</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-yaml</test_depend>
+  <!-- test_params: recover_velocity's default is the console's velocity limit -->
+  <test_depend>sinus_master_input</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

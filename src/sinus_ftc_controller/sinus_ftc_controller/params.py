@@ -30,7 +30,11 @@ from sinus_ftc_controller.oflc import (
     DEFAULT_KI,
     DEFAULT_KP,
 )
-from sinus_master_input.console import DEFAULT_VELOCITY_LIMIT
+
+#: The master console's velocity limit per joint [m/s, rad/s x3], the default of its
+#: `velocity_limit` (sinus_master_input.console.DEFAULT_VELOCITY_LIMIT; a test holds them
+#: equal). Not imported: the console module brings scipy, seconds of a restart.
+CONSOLE_VELOCITY_LIMIT: tuple[float, ...] = (0.05, 4.0, 5.0, 3.0)
 
 
 @dataclass(frozen=True)
@@ -142,7 +146,7 @@ class ControllerConfig:
         high=60.0,
     )
     recover_velocity: tuple[float, ...] = param(
-        DEFAULT_VELOCITY_LIMIT,
+        CONSOLE_VELOCITY_LIMIT,
         "After a hold, the reference moves back at most this fast per joint "
         "[m/s, rad/s x3] (the master console's velocity limit).",
     )

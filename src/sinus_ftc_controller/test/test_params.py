@@ -67,6 +67,12 @@ def test_the_struct_has_the_nodes_parameters_and_defaults() -> None:
     assert from_mapping(ControllerConfig, {"controller": "adaptive"}).uses_estimates
 
 
+def test_the_way_back_is_at_the_consoles_velocity_limit() -> None:
+    from sinus_master_input.console import DEFAULT_VELOCITY_LIMIT
+
+    assert ControllerConfig().recover_velocity == DEFAULT_VELOCITY_LIMIT
+
+
 @pytest.mark.parametrize(
     ("changes", "match"),
     [
