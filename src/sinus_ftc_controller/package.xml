@@ -16,6 +16,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
+  <!-- test_params: recover_velocity's default is the console's velocity limit -->
+  <test_depend>sinus_master_input</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
