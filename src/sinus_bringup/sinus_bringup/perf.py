@@ -638,16 +638,10 @@ def measure_core(steps: int, *, seed: int = 0, rate_hz: float = 500.0) -> dict[s
     from sinus_bringup.engine.step import TimedRing
 
     load_before = _load()
-    ring = nodes.build_ring(
-        scenario_files.load("normal"),
-        "adaptive",
-        "ts_rflo",
-        seed,
-        rate_hz,
-        steps / rate_hz,
-        nodes.node_parameters(),
-        ring=TimedRing,
-    )
+    sc = scenario_files.load("normal")
+    run = {"controller": "adaptive", "observer": "ts_rflo", "seed": seed, "rate_hz": rate_hz}
+    p = nodes.node_parameters(sc=sc, **run)
+    ring = nodes.build_ring(sc, p, steps / rate_hz, ring=TimedRing)
     assert isinstance(ring, TimedRing)
     for k in range(steps):
         ring.step(k)

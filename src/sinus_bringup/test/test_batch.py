@@ -103,7 +103,7 @@ def test_the_diagnosis_pairs_each_measurement_with_the_previous_command(
     measurements and commands (the benchmark's pairing), and the first step's command is
     the torque reading (the torque channel starts at zero)."""
     a = fault_run.arrays
-    core = nodes.diagnosis_core("ts_rflo", nodes.DIAGNOSIS_DEFAULTS)
+    core = nodes.diagnosis_core(nodes.node_parameters(observer="ts_rflo").diagnosis)
     rec = fault_run.recording()
     steps = replay(
         core, rec.stamps, rec.measured, rec.measured_velocity, rec.measured_effort, rec.commands
@@ -158,7 +158,7 @@ def test_node_parameter_overrides(tmp_path: Path) -> None:
         "normal", "flc", "gmo", seed=1, duration_s=0.04, control={"dither_nm": [1e-4] * 4}
     )
     assert not np.array_equal(base.arrays["command"], dithered.arrays["command"])
-    with pytest.raises(ValueError, match="unknown parameter"):
+    with pytest.raises(ValueError, match="plant: no parameter sed"):
         batch.run("normal", "flc", "gmo", duration_s=0.02, plant={"sed": 3})
     with pytest.raises(ValueError, match="controller"):
         batch.run("normal", "pid", "gmo", duration_s=0.02)
@@ -263,8 +263,8 @@ class SpyRing(Ring):
 
 def short_ring(kind: type[Ring], controller: str, seed: int, duration_s: float) -> Ring:
     sc = scenario_files.load("normal")
-    params = nodes.node_parameters()
-    return nodes.build_ring(sc, controller, "flo", seed, 500.0, duration_s, params, ring=kind)
+    params = nodes.node_parameters(sc=sc, controller=controller, observer="flo", seed=seed)
+    return nodes.build_ring(sc, params, duration_s, ring=kind)
 
 
 def test_a_run_is_the_ring_stepped_state_by_state() -> None:

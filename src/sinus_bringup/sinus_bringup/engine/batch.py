@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_bringup import scenario_files
-from sinus_bringup.engine.nodes import NodeParameters, build_ring, dither_nm, node_parameters
+from sinus_bringup.engine.nodes import build_ring, node_parameters
 from sinus_bringup.engine.step import Ring, StepRecord
 from sinus_bringup.fdi_score import (
     JointEvents,
@@ -198,7 +198,7 @@ def run(
     `seed`, for `duration_s` (default: the scenario's) at `rate_hz`.
 
     `plant`, `diagnosis`, `control`, `master`: node-parameter overrides by the nodes'
-    parameter names (`engine.nodes.PLANT_DEFAULTS`, ...), e.g.
+    parameter names (the nodes' structs, `engine.nodes.node_parameters`), e.g.
     ``control={"kp": [4000.0] * 4}``. `progress(done, total)` is called after each step.
     Raises ScenarioError (also for a scenario with master-link faults, which the engine
     does not model), ValueError (bad option) or the cores' configuration errors.
@@ -213,11 +213,21 @@ def run(
         raise ValueError(f"controller '{controller}' is not one of {', '.join(CONTROLLERS)}")
     if observer not in OBSERVERS:
         raise ValueError(f"observer '{observer}' is not one of {', '.join(OBSERVERS)}")
-    params = node_parameters(plant, diagnosis, control, master)
+    params = node_parameters(
+        plant,
+        diagnosis,
+        control,
+        master,
+        sc=sc,
+        controller=controller,
+        observer=observer,
+        seed=int(seed),
+        rate_hz=rate_hz,
+    )
     duration = float(duration_s if duration_s is not None else sc.duration_s)
     if not duration > 0.0:
         raise ValueError(f"duration_s must be positive, got {duration}")
-    ring = build_ring(sc, controller, observer, int(seed), rate_hz, duration, params)
+    ring = build_ring(sc, params, duration)
     a, steps = _stepped(ring, progress)
     events = events_from_steps(steps)
     truth = _truth(ring.injector, a["stamps"])
@@ -238,7 +248,7 @@ def run(
         "wall_time_s": time.monotonic() - wall_start,
         **tracking,
         **fdi,
-        "parameters": _parameters(params, sc),
+        "parameters": params.as_mappings(),
     }
     return result
 
@@ -336,15 +346,6 @@ def _tracking(a: dict[str, npt.NDArray[Any]]) -> dict[str, Any]:
             "deflection": "rad",
             "gripper": "rad",
         },
-    }
-
-
-def _parameters(p: NodeParameters, sc: scenario_files.Scenario) -> dict[str, Any]:
-    return {
-        "plant": p.plant,
-        "diagnosis": p.diagnosis,
-        "control": {**p.control, "dither_nm": list(map(float, dither_nm(p.control, sc)))},
-        "master": p.master,
     }
 
 

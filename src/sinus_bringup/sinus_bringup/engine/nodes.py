@@ -1,11 +1,12 @@
 """The graph's nodes in process: their parameters and their objects (pure core).
 
-The node parameters the batch engine takes, with the nodes' defaults, are in one place
-here (`PLANT_DEFAULTS`, `DIAGNOSIS_DEFAULTS`, `CONTROL_DEFAULTS`, `MASTER_DEFAULTS`,
-merged with a run's overrides by `node_parameters`). `build_ring` builds every object of
-a lock-step ring by the function its node builds it with (`slave.seeded_slave`,
-`faults.FaultInjector`, `console.scripted_trajectory` / `console_teleop`,
-`pipeline.build_core`, `controller_core.build_law`), from the same seeds and files.
+The node parameters are the nodes' own structs (`PlantConfig`, `DiagnosisNodeConfig`,
+`ControllerConfig`, `MasterConfig`), built by `node_parameters` from their defaults, the
+run's arguments and its overrides, with the checks the nodes make. `build_ring` builds
+every object of a lock-step ring by the function its node builds it with
+(`slave.seeded_slave_from`, `faults.FaultInjector`, `console.scripted_trajectory` /
+`console_teleop`, `builder.build_diagnosis_core`, `controller_core.build_controller`),
+from the same seeds and files.
 """
 
 from __future__ import annotations
@@ -13,78 +14,63 @@ from __future__ import annotations
 import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from sinus_bringup import scenario_files
 from sinus_bringup.engine.step import Ring
+from sinus_common import params
+from sinus_fdi_observer.builder import build_diagnosis_core
 from sinus_fdi_observer.diagnosis import DiagnosisCore
 from sinus_fdi_observer.model import IdentifiedModel, default_model_path, load_model
-from sinus_fdi_observer.pipeline import MODELS, build_core
-from sinus_fdi_observer.settings import default_settings_path
-from sinus_ftc_controller.controller_core import (
-    DEFAULT_DITHER_HOLD_STEPS,
-    ControllerCore,
-    build_law,
-)
+from sinus_fdi_observer.params import DiagnosisNodeConfig
+from sinus_ftc_controller.controller_core import build_controller
+from sinus_ftc_controller.params import ControllerConfig
 from sinus_master_input import console
+from sinus_master_input.params import MasterConfig
 from sinus_robot_sim import slave
 from sinus_robot_sim.dynamics import PlantParams, load_plant_params
 from sinus_robot_sim.faults import FaultInjector
+from sinus_robot_sim.params import PlantConfig
 
-# --- the node parameters: defaults and overrides -------------------------------------------
-# (one place: these become the nodes' parameter structs)
+T = TypeVar("T")
 
-#: Node parameters `run` takes as overrides, per node, with the nodes' defaults.
-PLANT_DEFAULTS: dict[str, Any] = {
-    "params_file": "",
-    "perturbation": slave.DEFAULT_PERTURBATION,
-    "substeps": slave.DEFAULT_SUBSTEPS,
-    "initial_position": list(slave.DEFAULT_INITIAL_POSITION),
-    "encoder_noise_std": list(slave.DEFAULT_ENCODER_NOISE_STD),
-    "torque_noise_std": list(slave.DEFAULT_TORQUE_NOISE_STD),
-}
-DIAGNOSIS_DEFAULTS: dict[str, Any] = {
-    "model": "fuzzy_arx_laguerre",
-    "model_file": "",
-    "settings_file": "",
-    "params_file": "",
-}
-CONTROL_DEFAULTS: dict[str, Any] = {
-    "params_file": "",
-    "kp": None,  # None: the law's defaults (oflc.DEFAULT_KP etc.)
-    "kd": None,
-    "ki": None,
-    "integral_limit": None,
-    "fuzzy_inputs": "symmetric",
-    "fuzzy_error_full_scale": None,
-    "fuzzy_change_full_scale": None,
-    "alpha_reference": 0.0,
-    "alpha_smoothing_s": 0.02,
-    "dither_nm": None,  # None: the scenario's dither_nm
-    "dither_hold_steps": DEFAULT_DITHER_HOLD_STEPS,
-}
-MASTER_DEFAULTS: dict[str, Any] = {
-    "duration_scale": 1.0,
-    "motion_scale": list(console.DEFAULT_MOTION_SCALE),
-    "velocity_limit": list(console.DEFAULT_VELOCITY_LIMIT),
-}
+# --- the node parameters: the nodes' own structs -----------------------------------------
 
-
-def _merged(name: str, defaults: Mapping[str, Any], given: Mapping[str, Any] | None) -> dict:  # type: ignore[type-arg]
-    unknown = sorted(set(given or {}) - set(defaults))
-    if unknown:
-        raise ValueError(f"{name}: unknown parameter(s) {unknown}; known: {sorted(defaults)}")
-    return {**defaults, **(given or {})}
+#: What a run's arguments set in each node's struct (as the orchestration sets them).
+RUN_SET: dict[str, tuple[str, ...]] = {
+    "plant": ("seed", "rate_hz"),
+    "diagnosis": ("observer",),
+    "control": ("controller", "seed", "rate_hz"),
+    "master": ("seed", "rate_hz", "trajectory"),
+}
 
 
 @dataclass(frozen=True)
 class NodeParameters:
-    """A run's node parameters by the nodes' parameter names, overrides merged in."""
+    """A run's node parameters: each node's struct, overrides merged in."""
 
-    plant: dict[str, Any]
-    diagnosis: dict[str, Any]
-    control: dict[str, Any]
-    master: dict[str, Any]
+    plant: PlantConfig
+    diagnosis: DiagnosisNodeConfig
+    control: ControllerConfig
+    master: MasterConfig
+
+    def as_mappings(self) -> dict[str, dict[str, Any]]:
+        """By node, the parameters as a parameters file holds them."""
+        return {
+            "plant": params.to_mapping(self.plant),
+            "diagnosis": params.to_mapping(self.diagnosis),
+            "control": params.to_mapping(self.control),
+            "master": params.to_mapping(self.master),
+        }
+
+
+def _struct(
+    cls: type[T], node: str, run_values: Mapping[str, Any], given: Mapping[str, Any] | None
+) -> T:
+    clash = sorted(set(given or {}) & set(RUN_SET[node]))
+    if clash:
+        raise ValueError(f"{node}: {', '.join(clash)} is set by the run's own arguments")
+    return params.from_mapping(cls, {**run_values, **(given or {})}, source=node)
 
 
 def node_parameters(
@@ -92,39 +78,32 @@ def node_parameters(
     diagnosis: Mapping[str, Any] | None = None,
     control: Mapping[str, Any] | None = None,
     master: Mapping[str, Any] | None = None,
+    *,
+    sc: scenario_files.Scenario | None = None,
+    controller: str = "flc",
+    observer: str = "ts_rflo",
+    seed: int = 0,
+    rate_hz: float = 500.0,
 ) -> NodeParameters:
-    """The defaults with the overrides; ValueError for an unknown name or model."""
-    p = NodeParameters(
-        plant=_merged("plant", PLANT_DEFAULTS, plant),
-        diagnosis=_merged("diagnosis", DIAGNOSIS_DEFAULTS, diagnosis),
-        control=_merged("control", CONTROL_DEFAULTS, control),
-        master=_merged("master", MASTER_DEFAULTS, master),
+    """The nodes' structs (`PlantConfig`, `DiagnosisNodeConfig`, `ControllerConfig`,
+    `MasterConfig`) for a run of `sc` under `controller` / `observer` with `seed` at
+    `rate_hz`, with the overrides by the nodes' parameter names; the controller's dither
+    is the scenario's unless `control` gives one. Raises ValueError (ParameterError) for
+    an unknown name, a value of the wrong kind or out of range, or a field the run's own
+    arguments set."""
+    run_plant = {"seed": int(seed), "rate_hz": float(rate_hz)}
+    run_control: dict[str, Any] = {"controller": controller, **run_plant}
+    if sc is not None and "dither_nm" not in (control or {}):
+        run_control["dither_nm"] = tuple(float(d) for d in sc.dither_nm)
+    run_master: dict[str, Any] = dict(run_plant)
+    if sc is not None:
+        run_master["trajectory"] = sc.trajectory
+    return NodeParameters(
+        plant=_struct(PlantConfig, "plant", run_plant, plant),
+        diagnosis=_struct(DiagnosisNodeConfig, "diagnosis", {"observer": observer}, diagnosis),
+        control=_struct(ControllerConfig, "control", run_control, control),
+        master=_struct(MasterConfig, "master", run_master, master),
     )
-    if p.diagnosis["model"] not in MODELS:
-        raise ValueError(f"diagnosis: model '{p.diagnosis['model']}' is not one of {MODELS}")
-    return p
-
-
-def _law_options(control: Mapping[str, Any]) -> dict[str, Any]:
-    names = {
-        "kp": "kp",
-        "kd": "kd",
-        "ki": "ki",
-        "integral_limit": "integral_limit",
-        "fuzzy_error_full_scale": "error_full_scale",
-        "fuzzy_change_full_scale": "change_full_scale",
-    }
-    options = {new: control[old] for old, new in names.items() if control[old] is not None}
-    options["fuzzy_inputs"] = control["fuzzy_inputs"]
-    options["alpha_reference"] = float(control["alpha_reference"])
-    options["alpha_smoothing_s"] = float(control["alpha_smoothing_s"])
-    return options
-
-
-def dither_nm(control: Mapping[str, Any], sc: scenario_files.Scenario) -> list[float]:
-    """The controller's dither: its `dither_nm` parameter, else the scenario's."""
-    given = control["dither_nm"]
-    return given if given is not None else list(sc.dither_nm)  # type: ignore[no-any-return]
 
 
 # --- what every run of a process shares: files read once -------------------------------
@@ -146,22 +125,16 @@ def _identified(path: str) -> IdentifiedModel:
     return _CACHE[key]  # type: ignore[no-any-return]
 
 
-def diagnosis_core(observer: str, diag_p: Mapping[str, Any]) -> DiagnosisCore:
-    """A fresh diagnosis core as the node builds it (`pipeline.build_core`). Building one
-    designs the observers' Kalman gains (0.1-0.4 s); a process builds each kind once and
-    hands out deep copies, which start in the same state (the identified model and the
-    nominal parameters, read only, are shared)."""
-    settings = str(diag_p["settings_file"] or default_settings_path())
-    nominal = plant_params(diag_p["params_file"])
-    identified = None if observer == "gmo" else _identified(diag_p["model_file"])
-    key = (
-        "core",
-        repr((observer, settings, diag_p["model_file"], diag_p["model"], diag_p["params_file"])),
-    )
+def diagnosis_core(config: DiagnosisNodeConfig) -> DiagnosisCore:
+    """A fresh diagnosis core as the node builds it (`builder.build_diagnosis_core`).
+    Building one designs the observers' Kalman gains (0.1-0.4 s); a process builds each
+    kind once and hands out deep copies, which start in the same state (the identified
+    model and the nominal parameters, read only, are shared)."""
+    nominal = plant_params(config.params_file)
+    identified = None if config.observer == "gmo" else _identified(config.model_file)
+    key = ("core", repr(config))
     if key not in _CACHE:
-        _CACHE[key] = build_core(
-            observer, settings, None, nominal, diag_p["model"], identified=identified
-        )
+        _CACHE[key] = build_diagnosis_core(config, nominal, identified)
     memo: dict[int, Any] = {id(nominal): nominal}
     if identified is not None:
         memo[id(identified)] = identified
@@ -175,45 +148,26 @@ def diagnosis_core(observer: str, diag_p: Mapping[str, Any]) -> DiagnosisCore:
 
 def build_ring(
     sc: scenario_files.Scenario,
-    controller: str,
-    observer: str,
-    seed: int,
-    rate_hz: float,
-    duration_s: float,
     p: NodeParameters,
+    duration_s: float,
     *,
     ring: type[Ring] = Ring,
 ) -> Ring:
-    """The nodes' objects for a lock-step run of `sc` (`ring`: Ring or a subclass),
-    stepping the plant until t >= `duration_s` at `rate_hz`."""
-    plant_p, master_p, ctl_p = p.plant, p.master, p.control
-    plant, sensors = slave.seeded_slave(
-        plant_params(plant_p["params_file"]),
-        int(seed),
-        perturbation=float(plant_p["perturbation"]),
-        initial_position=plant_p["initial_position"],
-        encoder_noise_std=plant_p["encoder_noise_std"],
-        torque_noise_std=plant_p["torque_noise_std"],
-        substeps=int(plant_p["substeps"]),
-    )
-    injector = FaultInjector(sc.faults, int(seed))
+    """The nodes' objects for a lock-step run of `sc` with the nodes' parameters `p`
+    (`ring`: Ring or a subclass), stepping the plant until t >= `duration_s` at the
+    plant's rate. The bridge's fault draws are seeded as the plant (the orchestration
+    gives every node the run's seed)."""
+    plant, sensors = slave.seeded_slave_from(p.plant, plant_params(p.plant.params_file))
+    injector = FaultInjector(sc.faults, p.plant.seed)
     trajectory = console.scripted_trajectory(
-        sc.trajectory, seed=int(seed), duration_scale=float(master_p["duration_scale"])
+        sc.trajectory, seed=p.master.seed, duration_scale=p.master.duration_scale
     )
     teleop = console.console_teleop(
-        trajectory, float(rate_hz), master_p["motion_scale"], master_p["velocity_limit"]
+        trajectory, p.master.rate_hz, p.master.motion_scale, p.master.velocity_limit
     )
-    core = diagnosis_core(observer, p.diagnosis)
-    nominal = plant_params(ctl_p["params_file"])
-    law = build_law(controller, nominal, **_law_options(ctl_p))
-    ctl = ControllerCore(
-        law,
-        nominal.max_torque,
-        dither_nm=dither_nm(ctl_p, sc),
-        seed=int(seed),
-        dither_hold_steps=int(ctl_p["dither_hold_steps"]),
-    )
-    dt_ns = slave.step_period_ns(rate_hz)
+    core = diagnosis_core(p.diagnosis)
+    ctl = build_controller(p.control, plant_params(p.control.params_file))
+    dt_ns = slave.step_period_ns(p.plant.rate_hz)
     end_ns = round(duration_s * 1e9)
     n_steps = -(-end_ns // dt_ns)  # the plant steps until t >= duration, then publishes
     return ring(plant, sensors, injector, trajectory, teleop, core, ctl, dt_ns, n_steps)
