@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import SEED, finished_run, run_scenario
 
-from sinus_bringup.bag_io import read_messages
-from sinus_bringup.fdi_score import events_from_steps, load_recording
+from sinus_bringup.analysis.fdi_score import events_from_steps, load_recording
+from sinus_bringup.record.bag_io import read_messages
 from sinus_common.joints import JOINT_NAMES
 from sinus_fdi_observer.model import default_model_path, load_model
 from sinus_fdi_observer.pipeline import build_core, replay

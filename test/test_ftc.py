@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import SEED, finished_run, run_scenario
 
-from sinus_bringup.bag_io import read_messages
-from sinus_bringup.summary import paired
+from sinus_bringup.analysis.summary import paired
+from sinus_bringup.record.bag_io import read_messages
 from sinus_common import contract
 
 KILL_S = 1.5

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from conftest import SEED, finished_run
 
-from sinus_bringup.bag_io import BagWriter, read_messages, read_raw_messages
+from sinus_bringup.record.bag_io import BagWriter, read_messages, read_raw_messages
 from sinus_common import contract
 
 OBSERVER = "ts_rflo"

@@ -25,9 +25,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from sinus_bringup.bag_io import inspect_bag, read_messages, read_raw_messages
-from sinus_bringup.fdi_score import JointEvents, events_from_diagnostics
-from sinus_bringup.processes import NodeProcess, executable, isolated_domain, ros_environment
+from sinus_bringup.analysis.fdi_score import JointEvents, events_from_diagnostics
+from sinus_bringup.record.bag_io import inspect_bag, read_messages, read_raw_messages
+from sinus_bringup.run.processes import NodeProcess, executable, isolated_domain, ros_environment
 from sinus_common import contract
 
 INPUTS = [contract.MEASURED_JS.name, contract.SERVO_JF.name]

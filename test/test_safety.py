@@ -18,8 +18,7 @@ import numpy as np
 import pytest
 from conftest import SEED, finished_run
 
-from sinus_bringup.injector import BAD_VARIANTS
-from sinus_bringup.reliability import (
+from sinus_bringup.bench.reliability import (
     ERROR,
     OK,
     STALE,
@@ -32,6 +31,7 @@ from sinus_bringup.reliability import (
     rogue_values,
     tip_error_mm,
 )
+from sinus_bringup.run.injector import BAD_VARIANTS
 from sinus_common import contract
 
 NORMAL = ("--scenario", "normal", "--controller", "flc", "--seed", str(SEED))

@@ -17,8 +17,8 @@ from typing import Any
 
 import pytest
 
-from sinus_bringup.bag_io import read_messages
-from sinus_bringup.processes import (
+from sinus_bringup.record.bag_io import read_messages
+from sinus_bringup.run.processes import (
     NodeProcess,
     executable,
     isolated_domain,

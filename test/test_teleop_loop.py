@@ -10,7 +10,7 @@ import numpy as np
 from conftest import LOCKSTEP_SECONDS, finished_run, run_scenario
 from mcap_ros2.reader import read_ros2_messages
 
-from sinus_bringup.bag_io import read_messages, read_raw
+from sinus_bringup.record.bag_io import read_messages, read_raw
 from sinus_common import contract
 
 RATE_HZ = 500.0

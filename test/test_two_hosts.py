@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from sinus_bringup.processes import two_hosts, two_hosts_unavailable
+from sinus_bringup.run.two_hosts import two_hosts, two_hosts_unavailable
 
 REASON = two_hosts_unavailable()
 

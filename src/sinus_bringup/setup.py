@@ -22,13 +22,13 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "recorder = sinus_bringup.recorder:main",
+            "recorder = sinus_bringup.record.recorder:main",
             "scenario = sinus_bringup.scenario:main",
             "demo = sinus_bringup.demo:main",
             "reanalyze = sinus_bringup.reanalyze:main",
             "report = sinus_bringup.report:main",
             "play = sinus_bringup.play:main",
-            "injector = sinus_bringup.injector:main",
+            "injector = sinus_bringup.run.injector:main",
         ],
     },
 )

@@ -16,11 +16,12 @@ from typing import Any
 
 import yaml
 
-from sinus_bringup.bag_io import BagError
-from sinus_bringup.processes import OrchestrationError
-from sinus_bringup.reanalyze import error_line
-from sinus_bringup.report import build_report
-from sinus_bringup.scenario import RunOptions, run_scenario
+from sinus_bringup.analysis.reanalyze import error_line
+from sinus_bringup.record.bag_io import BagError
+from sinus_bringup.reports.report import build_report
+from sinus_bringup.run.coordinator import run_scenario
+from sinus_bringup.run.options import RunOptions
+from sinus_bringup.run.processes import OrchestrationError
 
 
 def table(summary: dict[str, Any]) -> str:

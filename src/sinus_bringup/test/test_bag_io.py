@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mcap_ros2.reader import read_ros2_messages
 
-from sinus_bringup.bag_io import TYPESTORE, BagWriter, read_messages, read_raw
+from sinus_bringup.record.bag_io import TYPESTORE, BagWriter, read_messages, read_raw
 from sinus_common import contract
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinus_bringup.bag_io import (
+from sinus_bringup.record.bag_io import (
     TYPESTORE,
     BagError,
     BagWriter,

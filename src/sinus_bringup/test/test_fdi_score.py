@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sinus_bringup.benchmark import aggregate
-from sinus_bringup.fdi_score import JointEvents, Recording, TruthFault, score, true_fault_values
+from sinus_bringup.analysis.fdi_score import (
+    JointEvents,
+    Recording,
+    TruthFault,
+    score,
+    true_fault_values,
+)
+from sinus_bringup.bench.benchmark import aggregate
 
 MS = 1_000_000
 DEFLECTION, GRIPPER = 2, 3
@@ -145,7 +151,7 @@ def test_benchmark_aggregate_counts_and_delays() -> None:
 
 
 def test_fault_lines_say_when_and_as_what_each_fault_was_found() -> None:
-    from sinus_bringup.fdi_score import fault_lines
+    from sinus_bringup.analysis.fdi_score import fault_lines
 
     fault = {
         "kind": "encoder_bias",

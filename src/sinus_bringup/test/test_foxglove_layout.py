@@ -8,7 +8,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from sinus_bringup.bag_io import message_class
+from sinus_bringup.record.bag_io import message_class
 from sinus_common import contract
 from sinus_common.joints import JOINT_NAMES
 

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from sinus_bringup.perf import (
+from sinus_bringup.bench.perf import (
     answer_stats,
     cpu_seconds,
     lookup,

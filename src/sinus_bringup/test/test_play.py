@@ -27,8 +27,15 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from sinus_bringup import play, processes
-from sinus_bringup.bag_io import TYPESTORE, BagWriter, RawMessage, inspect_bag, read_raw_messages
+from sinus_bringup.record import play
+from sinus_bringup.run import processes
+from sinus_bringup.record.bag_io import (
+    TYPESTORE,
+    BagWriter,
+    RawMessage,
+    inspect_bag,
+    read_raw_messages,
+)
 from sinus_common import contract
 
 STEP_NS = 20_000_000  # 50 Hz

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from sinus_bringup import processes
-from sinus_bringup.processes import NodeProcess, isolated_domain, ros_environment, wait_until
+from sinus_bringup.run import processes
+from sinus_bringup.run.processes import NodeProcess, isolated_domain, ros_environment, wait_until
 
 
 @pytest.fixture(autouse=True)

@@ -13,9 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinus_bringup import reanalyze, report
-from sinus_bringup.bag_io import TYPESTORE, BagInfo, BagWriter
-from sinus_bringup.fdi_score import JointEvents, Recording, TruthFault
+from sinus_bringup import reanalyze as reanalyze_command
+from sinus_bringup import report as report_command
+from sinus_bringup.analysis import reanalyze
+from sinus_bringup.reports import report
+from sinus_bringup.analysis.fdi_score import JointEvents, Recording, TruthFault
+from sinus_bringup.record.bag_io import TYPESTORE, BagInfo, BagWriter
 from sinus_common import contract
 from sinus_fdi_observer.settings import default_settings_path
 
@@ -253,7 +256,7 @@ def test_a_tip_only_bag_gives_the_tip_figures_and_says_what_was_skipped(
 ) -> None:
     run = tip_only_run(tmp_path)
     out = tmp_path / "report"
-    assert report.main([str(run), "--out", str(out)]) == 0
+    assert report_command.main([str(run), "--out", str(out)]) == 0
     stdout = capsys.readouterr().out
     assert "skipped model_fit (the bag has no /slave/measured_js, /slave/servo_jf)" in stdout
     assert f"index: {out / 'index.html'}" in stdout
@@ -273,7 +276,7 @@ def test_the_commands_refuse_a_bag_without_their_topics(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     run = tip_only_run(tmp_path)
-    assert reanalyze.main([str(run), "--out", str(tmp_path / "re")]) == 2
+    assert reanalyze_command.main([str(run), "--out", str(tmp_path / "re")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "lacks topics /slave/measured_js, /slave/servo_jf" in err
@@ -281,7 +284,7 @@ def test_the_commands_refuse_a_bag_without_their_topics(
     empty = tmp_path / "clock_only"
     with BagWriter(empty / "bag") as writer:
         writer.add_topic(contract.CLOCK.name, contract.CLOCK.msgtype, [contract.CLOCK.qos])
-    assert report.main([str(empty), "--out", str(tmp_path / "rep")]) == 2
+    assert report_command.main([str(empty), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "none of the figures can be drawn" in err
 
@@ -290,7 +293,7 @@ def test_the_commands_refuse_what_is_not_a_bag(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     (tmp_path / "notes.txt").write_text("not a bag\n")
-    for main in (reanalyze.main, report.main):
+    for main in (reanalyze_command.main, report_command.main):
         assert main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and str(tmp_path) in err and "not a bag" in err

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from sinus_bringup.summary import error_stats_mm, lost_messages, paired
+from sinus_bringup.analysis.summary import error_stats_mm, lost_messages, paired
 
 
 def test_error_stats_in_millimetres() -> None:

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from sinus_bringup.bag_io import read_messages
+from sinus_bringup.analysis.rundir import read_streams
 from sinus_common import contract
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -89,37 +89,29 @@ class Recorded:
         return stamps, np.array([self.tip[int(t)] for t in stamps])
 
 
-def _stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+RUN_TOPICS = (
+    contract.DIAGNOSTICS.name,
+    contract.PLANT_MEASURED_CP.name,
+    contract.MASTER_SETPOINT_CP.name,
+    contract.SERVO_JF.name,
+    contract.PLANT_MEASURED_JS.name,
+)
 
 
 def read_run(bag: Path) -> Recorded:
+    """What the judges read from a run's bag (`rundir.read_streams`)."""
+    streams = read_streams(bag, RUN_TOPICS)
     rec = Recorded()
-    topics = [
-        contract.DIAGNOSTICS.name,
-        contract.PLANT_MEASURED_CP.name,
-        contract.MASTER_SETPOINT_CP.name,
-        contract.SERVO_JF.name,
-        contract.PLANT_MEASURED_JS.name,
-    ]
-    for topic, _t, msg in read_messages(bag, topics=topics):
-        if topic == contract.DIAGNOSTICS.name:
-            for s in msg.status:
-                values = {kv.key: kv.value for kv in s.values}
-                rec.statuses.append((_stamp(msg), s.name, int(s.level), s.message, values))
-        elif topic == contract.PLANT_MEASURED_JS.name:
-            q = np.asarray(msg.position, dtype=float)
-            if q.shape == (4,):
-                rec.joints.setdefault(_stamp(msg), q)
-        elif topic == contract.SERVO_JF.name:
-            rec.command_count += 1
-            effort = np.asarray(msg.effort, dtype=float)
-            rec.commands.setdefault(_stamp(msg), effort)
-        else:
-            p = msg.pose.position
-            target = rec.tip if topic == contract.PLANT_MEASURED_CP.name else rec.tip_set
-            target[_stamp(msg)] = np.array([p.x, p.y, p.z])
-    rec.statuses.sort(key=lambda s: s[0])
+    for array in streams.status(contract.DIAGNOSTICS.name):
+        for s in array.statuses:
+            rec.statuses.append((array.stamp_ns, s.name, s.level, s.message, s.values))
+    rec.joints = streams.joint(contract.PLANT_MEASURED_JS.name).by_stamp("position", first=True)
+    commands = streams.joint(contract.SERVO_JF.name)
+    rec.command_count = len(commands)
+    for k, t in enumerate(commands.stamps):  # any length: the judges compare shapes too
+        rec.commands.setdefault(int(t), commands.values(k, "effort"))
+    rec.tip = streams.pose(contract.PLANT_MEASURED_CP.name).by_stamp()
+    rec.tip_set = streams.pose(contract.MASTER_SETPOINT_CP.name).by_stamp()
     return rec
 
 
@@ -329,7 +321,7 @@ def judge_bad_input(status: str) -> Callable[..., dict[str, Any]]:
 
 def rogue_values(topic: str) -> tuple[str, list[float]]:
     """(field, values) the injector's rogue sends on `topic`: what marks its messages."""
-    from sinus_bringup.injector import channels_of, plausible
+    from sinus_bringup.run.injector import channels_of, plausible
     from sinus_robot_sim.dynamics import load_plant_params
     from sinus_robot_sim.slave import default_plant_path
 
@@ -340,11 +332,8 @@ def rogue_values(topic: str) -> tuple[str, list[float]]:
 
 def messages_carrying(bag: Path, topic: str, field_name: str, values: list[float]) -> int:
     """How many messages on `topic` in `bag` carry exactly `values` in `field_name`."""
-    return sum(
-        1
-        for _, _, msg in read_messages(bag, topics=[topic])
-        if list(getattr(msg, field_name)) == values
-    )
+    stream = read_streams(bag, [topic]).joint(topic)
+    return sum(1 for k in range(len(stream)) if list(stream.values(k, field_name)) == values)
 
 
 def judge_intruder(
@@ -392,26 +381,16 @@ def judge_intruder(
         moved = displacement_mm(rec, err, back)
         out["brake_displacement_mm" if brake else "hold_displacement_mm"] = moved
         detect, named = out["detect_wall_s"], out["name_wall_s"]
-        problems = [
-            *([] if out["names_the_intruder"] else ["not named"]),
-            *(
-                []
-                if detect is not None and detect <= INTRUDER_DETECT_S
-                else [f"seen after {detect} s"]
-            ),
-            *(
-                []
-                if named is not None and named <= INTRUDER_DETECT_S
-                else [f"named after {named} s"]
-            ),
-            *([] if out["rogue_messages_recorded"] else ["no message of the rogue recorded"]),
-            *(
-                [f"{out['rogue_messages_relayed']} of its messages reached {relayed_on}"]
-                if out["rogue_messages_relayed"]
-                else []
-            ),
-            *([] if moved <= HOLD_STILL_MM else [f"the slave moved ({moved:.3f} mm)"]),
-        ]
+        relayed = out["rogue_messages_relayed"]
+        checks = (
+            (bool(out["names_the_intruder"]), "not named"),
+            (detect is not None and detect <= INTRUDER_DETECT_S, f"seen after {detect} s"),
+            (named is not None and named <= INTRUDER_DETECT_S, f"named after {named} s"),
+            (bool(out["rogue_messages_recorded"]), "no message of the rogue recorded"),
+            (not relayed, f"{relayed} of its messages reached {relayed_on}"),
+            (moved <= HOLD_STILL_MM, f"the slave moved ({moved:.3f} mm)"),
+        )
+        problems = [text for ok, text in checks if not ok]
         out["held"] = not problems
         if problems:
             out["why"] = "; ".join(problems)

@@ -15,7 +15,7 @@ the graph, with the graph's QoS, from the moment it starts until it is stopped:
 
 Counts by variant go to `<stats_dir>/<node>.json` under "sent" when it stops.
 
-    ./env.sh python -m sinus_bringup.injector --kind bad --topic /slave/measured_js \
+    ./env.sh python -m sinus_bringup.run.injector --kind bad --topic /slave/measured_js \
         --ros-args -r __node:=fuzzer -p use_sim_time:=true
 """
 
@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> None:
     ros_args = args[args.index("--ros-args") :] if "--ros-args" in args else []
     ours = args[: len(args) - len(ros_args)]
     parser = argparse.ArgumentParser(
-        prog="python -m sinus_bringup.injector", description=__doc__.split("\n")[0]
+        prog="python -m sinus_bringup.run.injector", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--kind", required=True, choices=KINDS)
     parser.add_argument("--topic", required=True, help="a JointState topic of the graph")

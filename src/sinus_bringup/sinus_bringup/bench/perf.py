@@ -347,7 +347,7 @@ def measure_ring(
     work: Path, laps: int, executor_kind: str, warmup: int | None = None
 ) -> dict[str, Any]:
     """Five ring processes in a domain of their own; laps per second (see `ring_node`)."""
-    from sinus_bringup.processes import (
+    from sinus_bringup.run.processes import (
         NodeProcess,
         OrchestrationError,
         isolated_domain,
@@ -368,7 +368,7 @@ def measure_ring(
                 command = [
                     sys.executable,
                     "-m",
-                    "sinus_bringup.perf",
+                    "sinus_bringup.bench.perf",
                     "ring-node",
                     "--index",
                     str(i),
@@ -553,7 +553,7 @@ def _stamp_ns(stamp: Any) -> int:
 
 def read_receipts(bag: Path, topics: Iterable[str]) -> dict[str, dict[int, int]]:
     """Per topic: header stamp [ns] -> the recorder's first receive (log) time [ns]."""
-    from sinus_bringup.bag_io import read_messages
+    from sinus_bringup.record.bag_io import read_messages
 
     out: dict[str, dict[int, int]] = {t: {} for t in topics}
     for topic, log_ns, msg in read_messages(bag, list(out)):
@@ -1081,7 +1081,7 @@ def benchmark_perf(args: argparse.Namespace) -> int:
     def say(text: str) -> None:
         print(f"[perf] {text}", file=sys.stderr, flush=True)
 
-    from sinus_bringup.processes import OrchestrationError
+    from sinus_bringup.run.processes import OrchestrationError
 
     try:
         if "ring" not in skip:
@@ -1154,8 +1154,8 @@ def benchmark_perf(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Internal entry: `python -m sinus_bringup.perf ring-node ...` (a process of the ring)."""
-    parser = argparse.ArgumentParser(prog="python -m sinus_bringup.perf")
+    """Internal entry: `python -m sinus_bringup.bench.perf ring-node ...` (a ring process)."""
+    parser = argparse.ArgumentParser(prog="python -m sinus_bringup.bench.perf")
     sub = parser.add_subparsers(dest="which", required=True)
     node = sub.add_parser("ring-node", help="one process of the ring (started by `perf`)")
     node.add_argument("--index", type=int, required=True)

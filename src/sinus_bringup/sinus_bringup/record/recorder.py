@@ -12,7 +12,7 @@ from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
 
-from sinus_bringup.bag_io import BagWriter, message_class
+from sinus_bringup.record.bag_io import BagWriter, message_class
 from sinus_common import contract
 from sinus_common.node import GraphNode, StartupError, run
 

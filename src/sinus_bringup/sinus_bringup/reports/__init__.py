@@ -1,0 +1,1 @@
+"""Figures of recorded runs in the style of the paper, and their index page."""

@@ -1,0 +1,52 @@
+"""The graph a run starts and what "connected" means for it (plain data, no rclpy)."""
+
+from __future__ import annotations
+
+from sinus_common import contract
+
+# (node name, package, executable), in start order: the recorder first, so it is there
+# before anything publishes; the plant starts stepping only when asked.
+NODES = (
+    ("recorder", "sinus_bringup", "recorder"),
+    ("plant", "sinus_robot_sim", "plant_node"),
+    ("bridge", "sinus_robot_sim", "bridge_node"),
+    ("diagnosis", "sinus_fdi_observer", "diagnosis_node"),
+    ("controller", "sinus_ftc_controller", "controller_node"),
+    ("master", "sinus_master_input", "master_node"),
+)
+NODE_NAMES = tuple(name for name, _, _ in NODES)
+
+# What "connected" means: per topic, at least this many publishers and subscriptions.
+EXPECTED_GRAPH = {
+    contract.CLOCK.name: (1, 2),
+    contract.MASTER_SETPOINT_JS.name: (1, 2),  # bridge, recorder
+    contract.SLAVE_SETPOINT_JS.name: (1, 2),  # bridge -> controller, recorder
+    contract.MASTER_SETPOINT_CP.name: (1, 1),
+    contract.PLANT_MEASURED_JS.name: (1, 2),
+    contract.MEASURED_JS.name: (1, 3),
+    contract.SERVO_JF.name: (1, 3),
+    contract.PLANT_SERVO_JF.name: (1, 2),
+    contract.PLANT_MEASURED_CP.name: (1, 1),
+    contract.PLANT_BACKBONE.name: (1, 1),
+    contract.DIAGNOSTICS.name: (3, 1),
+    contract.FAULT_TRUTH.name: (1, 1),
+    contract.FDI_STATE_ESTIMATE.name: (1, 1),
+    contract.FDI_SENSOR_FAULT_ESTIMATE.name: (1, 1),
+    contract.FDI_RESIDUALS.name: (1, 1),
+    contract.FDI_THRESHOLDS.name: (1, 1),
+    contract.FTC_GAINS.name: (1, 1),
+}
+
+
+def expected_graph(*, lockstep: bool, observer_based: bool) -> dict[str, tuple[int, int]]:
+    """EXPECTED_GRAPH for a run in this mode with this kind of controller."""
+    expected = dict(EXPECTED_GRAPH)
+    if not lockstep:
+        del expected[contract.CLOCK.name]  # real time runs on the system clock
+    if observer_based:
+        # oflc / adaptive read the estimates: the controller must be matched to them
+        # (besides the recorder) before step 0, or it answers step 0 without them.
+        for topic in (contract.FDI_STATE_ESTIMATE.name, contract.FDI_SENSOR_FAULT_ESTIMATE.name):
+            publishers, subscribers = expected[topic]
+            expected[topic] = (publishers, max(subscribers, 2))
+    return expected

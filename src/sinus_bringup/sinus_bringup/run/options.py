@@ -1,0 +1,48 @@
+"""What a run is asked to be: `RunOptions`, and the names the command line accepts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+CONTROLLERS = ("flc", "oflc", "adaptive")  # sinus_ftc_controller.controller_node.CONTROLLERS
+MODES = ("lockstep", "realtime")
+# Nodes --kill may take down, and those --restart-after may start again. The loop is
+# built to go on safely without each: the controller falls back to the FLC without the
+# observer and holds without the master; the plant brakes without the controller; the
+# others report STALE without the plant; a killed recorder leaves a recoverable bag.
+# A restarted plant would start the robot over and a restarted recorder would need a
+# second bag, so those two stay down.
+KILLABLE = ("diagnosis", "controller", "master", "plant", "recorder")
+RESTARTABLE = ("diagnosis", "controller", "master")
+# --inject KIND:TOPIC@T[+D]: the injector node's name per kind (sinus_bringup.run.injector).
+INJECTOR_NAMES = {"rogue": "rogue", "bad": "fuzzer"}
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    scenario: str
+    controller: str
+    duration_s: float | None
+    out: Path
+    mode: str = "lockstep"
+    observer: str = "ts_rflo"
+    seed: int = 0
+    rate_hz: float = 500.0
+    quiet: bool = False
+    params_file: Path | None = None  # per-node parameter overrides (YAML)
+    master_netns: str | None = None  # run the master console in this network namespace
+    kill_node: str | None = None  # SIGKILL this node at kill_at_s of run time
+    kill_at_s: float | None = None
+    restart_after_s: float | None = None  # and start it again this much later
+    # --inject: (kind, topic, at_s, for_s or None) each; see sinus_bringup.run.injector
+    injections: tuple[tuple[str, str, float, float | None], ...] = ()
+
+    @property
+    def lockstep(self) -> bool:
+        return self.mode == "lockstep"
+
+    @property
+    def observer_based(self) -> bool:
+        """The controller reads the diagnosis node's estimates (oflc, adaptive)."""
+        return self.controller in ("oflc", "adaptive")
