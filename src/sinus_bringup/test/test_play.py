@@ -28,7 +28,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from sinus_bringup.record import play
-from sinus_bringup.run import processes
 from sinus_bringup.record.bag_io import (
     TYPESTORE,
     BagWriter,
@@ -36,6 +35,7 @@ from sinus_bringup.record.bag_io import (
     inspect_bag,
     read_raw_messages,
 )
+from sinus_bringup.run import processes
 from sinus_common import contract
 
 STEP_NS = 20_000_000  # 50 Hz

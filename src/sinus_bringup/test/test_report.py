@@ -16,9 +16,9 @@ import pytest
 from sinus_bringup import reanalyze as reanalyze_command
 from sinus_bringup import report as report_command
 from sinus_bringup.analysis import reanalyze
-from sinus_bringup.reports import report
 from sinus_bringup.analysis.fdi_score import JointEvents, Recording, TruthFault
 from sinus_bringup.record.bag_io import TYPESTORE, BagInfo, BagWriter
+from sinus_bringup.reports import report
 from sinus_common import contract
 from sinus_fdi_observer.settings import default_settings_path
 

@@ -311,6 +311,43 @@ def _profiles(scenario: str) -> dict[int, str]:
     return {i: str(f.profile) for i, f in enumerate(sc.faults)}
 
 
+def score_matrix(
+    matrix: list[tuple[str, int]],
+    results: dict[tuple[str, int], dict[str, Any]],
+    observers: tuple[str, ...],
+    graph_observer: str,
+) -> tuple[list[dict[str, Any]], int]:
+    """Every run of the FDI matrix scored for every observer (each fault with its onset
+    profile), and how many runs' in-graph diagnosis the replay of `graph_observer` matched."""
+    per_run = []
+    consistent = 0
+    for k, (scenario, seed) in enumerate(matrix):
+        res = results[(scenario, seed)]
+        scored = res["scored"] if "scored" in res else score_observers(res["bag"], observers)
+        profiles = _profiles(scenario)
+        for name in observers:
+            for f in scored[name]["faults"]:
+                f["profile"] = profiles.get(f["id"], "abrupt")
+        graph = scored.pop("_graph", None)
+        mine = scored.get(graph_observer)
+        if graph is not None and mine is not None:
+            keys = ("detected_s", "identified_s", "identified_as", "identified_joint")
+            same = [[f[x] for x in keys] for f in graph["faults"]] == [
+                [f[x] for x in keys] for f in mine["faults"]
+            ] and graph["false_alarms"] == mine["false_alarms"]
+            consistent += same
+        per_run.append(
+            {
+                "scenario": scenario,
+                "seed": seed,
+                "tip_error_mm": res["summary"]["tip_error_mm"],
+                "observers": scored,
+            }
+        )
+        print(f"[fdi] scored {k + 1}/{len(matrix)} {scenario} seed {seed}", flush=True)
+    return per_run, consistent
+
+
 def benchmark_fdi(args: argparse.Namespace) -> int:
     out: Path = args.out
     runs_dir = out / "runs"
@@ -356,32 +393,7 @@ def benchmark_fdi(args: argparse.Namespace) -> int:
                     flush=True,
                 )
     graph_wall = time.monotonic() - start
-    per_run = []
-    consistent = 0
-    for k, (scenario, seed) in enumerate(matrix):
-        res = results[(scenario, seed)]
-        scored = res["scored"] if "scored" in res else score_observers(res["bag"], observers)
-        profiles = _profiles(scenario)
-        for name in observers:
-            for f in scored[name]["faults"]:
-                f["profile"] = profiles.get(f["id"], "abrupt")
-        graph = scored.pop("_graph", None)
-        mine = scored.get(args.graph_observer)
-        if graph is not None and mine is not None:
-            keys = ("detected_s", "identified_s", "identified_as", "identified_joint")
-            same = [[f[x] for x in keys] for f in graph["faults"]] == [
-                [f[x] for x in keys] for f in mine["faults"]
-            ] and graph["false_alarms"] == mine["false_alarms"]
-            consistent += same
-        per_run.append(
-            {
-                "scenario": scenario,
-                "seed": seed,
-                "tip_error_mm": res["summary"]["tip_error_mm"],
-                "observers": scored,
-            }
-        )
-        print(f"[fdi] scored {k + 1}/{len(matrix)} {scenario} seed {seed}", flush=True)
+    per_run, consistent = score_matrix(matrix, results, observers, args.graph_observer)
     report = {
         "benchmark": "fdi",
         "engine": args.engine,
@@ -476,9 +488,62 @@ def ftc_batch_runs(
     return {item: r.extra for item, r in zip(matrix, runs, strict=True)}
 
 
-def benchmark_ftc(args: argparse.Namespace) -> int:
+def ftc_rows(
+    cells: list[tuple[str, str]], tip_errors: dict[tuple[str, str, int], Any], seeds: int
+) -> list[dict[str, Any]]:
+    """Per (scenario, controller): the tip error [mm] over seeds and time, beside the
+    paper's Fig. 24."""
     import numpy as np
 
+    rows = []
+    for scenario, controller in cells:
+        errors = np.concatenate(
+            [1000.0 * tip_errors[(scenario, controller, seed)] for seed in range(seeds)]
+        )
+        condition = "normal" if scenario == NORMAL else "faulty"
+        paper = PAPER_FIG24.get((condition, controller))
+        rows.append(
+            {
+                "condition": condition,
+                "scenario": scenario,
+                "controller": controller,
+                "tip_error_mm": {
+                    "min": float(errors.min()),
+                    "mean": float(errors.mean()),
+                    "max": float(errors.max()),
+                },
+                "paper_fig24_mm": (
+                    None if paper is None else dict(zip(("min", "mean", "max"), paper, strict=True))
+                ),
+                "samples": int(errors.size),
+            }
+        )
+    return rows
+
+
+def ftc_markdown(report: dict[str, Any]) -> str:
+    """ftc.md: the rows of the FTC report as a table."""
+    lines = [
+        "# FTC benchmark (the paper's Fig. 24)",
+        "",
+        f"Lock-step ({report['engine']} engine), seeds 0-{report['seeds'] - 1}, observer "
+        f"{report['observer']}; tip error over "
+        "seeds and time, mm.",
+        "",
+        "| condition | scenario | controller | min | mean | max | paper min / mean / max |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in report["rows"]:
+        t, p = r["tip_error_mm"], r["paper_fig24_mm"]
+        paper_text = "-" if p is None else f"{p['min']} / {p['mean']} / {p['max']}"
+        lines.append(
+            f"| {r['condition']} | {r['scenario']} | {r['controller']} | {t['min']:.3f} "
+            f"| {t['mean']:.3f} | {t['max']:.3f} | {paper_text} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def benchmark_ftc(args: argparse.Namespace) -> int:
     out: Path = args.out
     runs_dir = out / "runs"
     (runs_dir if args.engine == "ros" else out).mkdir(parents=True, exist_ok=True)
@@ -507,29 +572,7 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
                     flush=True,
                 )
         tip_errors = {item: tip_errors_of_bag(bag) for item, bag in bags.items()}
-    rows = []
-    for scenario, controller in cells:
-        errors = np.concatenate(
-            [1000.0 * tip_errors[(scenario, controller, seed)] for seed in range(args.seeds)]
-        )
-        condition = "normal" if scenario == NORMAL else "faulty"
-        paper = PAPER_FIG24.get((condition, controller))
-        rows.append(
-            {
-                "condition": condition,
-                "scenario": scenario,
-                "controller": controller,
-                "tip_error_mm": {
-                    "min": float(errors.min()),
-                    "mean": float(errors.mean()),
-                    "max": float(errors.max()),
-                },
-                "paper_fig24_mm": (
-                    None if paper is None else dict(zip(("min", "mean", "max"), paper, strict=True))
-                ),
-                "samples": int(errors.size),
-            }
-        )
+    rows = ftc_rows(cells, tip_errors, args.seeds)
     report = {
         "benchmark": "ftc",
         "engine": args.engine,
@@ -539,24 +582,7 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
         "wall_time_s": time.monotonic() - start,
     }
     (out / "ftc.json").write_text(json.dumps(report, indent=2) + "\n")
-    lines = [
-        "# FTC benchmark (the paper's Fig. 24)",
-        "",
-        f"Lock-step ({args.engine} engine), seeds 0-{args.seeds - 1}, observer "
-        f"{args.observer}; tip error over "
-        "seeds and time, mm.",
-        "",
-        "| condition | scenario | controller | min | mean | max | paper min / mean / max |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        t, p = r["tip_error_mm"], r["paper_fig24_mm"]
-        paper_text = "-" if p is None else f"{p['min']} / {p['mean']} / {p['max']}"
-        lines.append(
-            f"| {r['condition']} | {r['scenario']} | {r['controller']} | {t['min']:.3f} "
-            f"| {t['mean']:.3f} | {t['max']:.3f} | {paper_text} |"
-        )
-    (out / "ftc.md").write_text("\n".join(lines) + "\n")
+    (out / "ftc.md").write_text(ftc_markdown(report))
     ftc_figure(rows, out / "ftc.png")
     print((out / "ftc.md").read_text())
     print(f"[ftc] wrote {out / 'ftc.json'}, {out / 'ftc.md'} and {out / 'ftc.png'}", flush=True)

@@ -256,6 +256,23 @@ def _ring_message() -> Any:
     )
 
 
+def lap_report(lap_ns: Sequence[int], warmup: int, laps: int) -> dict[str, Any]:
+    """The ring's timing: `laps` laps after `warmup`, from the lap times [ns] of process 0."""
+    timed = np.diff(np.asarray(lap_ns[warmup : warmup + laps + 1], dtype=np.int64))
+    seconds = float(timed.sum()) * 1e-9
+    return {
+        "laps": laps,
+        "warmup_laps": warmup,
+        "seconds": seconds,
+        "laps_per_s": laps / seconds,
+        "lap_ms": {
+            "p50": float(np.percentile(timed, 50)) * 1e-6,
+            "p99": float(np.percentile(timed, 99)) * 1e-6,
+            "max": float(timed.max()) * 1e-6,
+        },
+    }
+
+
 def ring_node(index: int, laps: int, warmup: int, result: Path | None, executor_kind: str) -> int:
     """One process of the ring: republish what comes in; process 0 also times the laps.
 
@@ -322,20 +339,7 @@ def ring_node(index: int, laps: int, warmup: int, result: Path | None, executor_
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
         if index == 0 and result is not None and len(lap_ns) > warmup + laps:
-            timed = np.diff(np.asarray(lap_ns[warmup : warmup + laps + 1], dtype=np.int64))
-            seconds = float(timed.sum()) * 1e-9
-            data = {
-                "laps": laps,
-                "warmup_laps": warmup,
-                "seconds": seconds,
-                "laps_per_s": laps / seconds,
-                "lap_ms": {
-                    "p50": float(np.percentile(timed, 50)) * 1e-6,
-                    "p99": float(np.percentile(timed, 99)) * 1e-6,
-                    "max": float(timed.max()) * 1e-6,
-                },
-            }
-            result.write_text(json.dumps(data, indent=2) + "\n")
+            result.write_text(json.dumps(lap_report(lap_ns, warmup, laps), indent=2) + "\n")
     finally:
         executor.remove_node(node)
         node.destroy_node()
@@ -842,25 +846,9 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return str(value)
 
 
-def markdown(report: Mapping[str, Any]) -> str:
-    machine = report["machine"]
-    lines = [
-        "# Speed (benchmark perf)",
-        "",
-        f"{machine['started_utc']}, {machine['cpus']} CPUs, load average (1 min) "
-        f"{_fmt(machine['load_1min_start'])} at the start, {_fmt(machine['load_1min_end'])} "
-        f"at the end; the nodes spin the {machine['executor']} executor "
-        "($SINUS_ROS_EXECUTOR). Timings depend on what else runs on the machine.",
-        "",
-        "| figure | measured | target | met |",
-        "| --- | --- | --- | --- |",
-    ]
-    for target in report["targets"]:
-        bound = "" if target["op"] is None else f"{target['op']} {_fmt(target['bound'])}"
-        lines.append(
-            f"| {target['name']} | {_fmt(target['value'])} | {bound} | {_fmt(target['met'])} |"
-        )
-    lines.append("")
+def _graph_lines(report: Mapping[str, Any]) -> list[str]:
+    """perf.md's lines on the ring floor, the lock-step and real-time graph, CPU shares."""
+    lines: list[str] = []
     ring = report.get("ring")
     if ring:
         others = ", ".join(
@@ -908,6 +896,12 @@ def markdown(report: Mapping[str, Any]) -> str:
                     f"| {name} | {_fmt(cpu['cpu_s_run'])} | {_fmt(cpu['cpu_fraction_run'])} "
                     f"| {_fmt(cpu['cpu_s_total'])} |"
                 )
+    return lines
+
+
+def _core_lines(report: Mapping[str, Any]) -> list[str]:
+    """perf.md's lines on the cores, the fuzzy engines and the batch engine."""
+    lines: list[str] = []
     core = report.get("core")
     lines.append("")
     if core:
@@ -941,6 +935,29 @@ def markdown(report: Mapping[str, Any]) -> str:
             f"{_fmt(m['duration_s'])} s): max difference {_fmt(m['max_abs_diff'])}, bit "
             f"identical {m['all_bit_identical']}, diagnoses equal {m['diagnosis_equal']}"
         )
+    return lines
+
+
+def markdown(report: Mapping[str, Any]) -> str:
+    machine = report["machine"]
+    lines = [
+        "# Speed (benchmark perf)",
+        "",
+        f"{machine['started_utc']}, {machine['cpus']} CPUs, load average (1 min) "
+        f"{_fmt(machine['load_1min_start'])} at the start, {_fmt(machine['load_1min_end'])} "
+        f"at the end; the nodes spin the {machine['executor']} executor "
+        "($SINUS_ROS_EXECUTOR). Timings depend on what else runs on the machine.",
+        "",
+        "| figure | measured | target | met |",
+        "| --- | --- | --- | --- |",
+    ]
+    for target in report["targets"]:
+        bound = "" if target["op"] is None else f"{target['op']} {_fmt(target['bound'])}"
+        lines.append(
+            f"| {target['name']} | {_fmt(target['value'])} | {bound} | {_fmt(target['met'])} |"
+        )
+    lines.append("")
+    lines += _graph_lines(report) + _core_lines(report)
     return "\n".join(lines) + "\n"
 
 
@@ -1052,6 +1069,74 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
 
 
+def _measure_graph(
+    args: argparse.Namespace,
+    out: Path,
+    skip: set[str],
+    report: dict[str, Any],
+    say: Callable[[str], None],
+) -> None:
+    """Sections 1-3 of `benchmark_perf` into `report`: the ring floor, the graph."""
+    if "ring" not in skip:
+        # The floor with the executor the graph's nodes spin, and with the other one.
+        for kind in _executors():
+            say(f"ring of {RING_SIZE} processes, {args.ring_laps} laps, {kind} executor")
+            ring = measure_ring(out / "runs" / f"ring_{kind}", args.ring_laps, kind)
+            report.setdefault("ring", ring)
+            report.setdefault("ring_by_executor", {})[kind] = ring["laps_per_s"]
+        report["ring_floor_steps_per_s"] = report["ring"]["laps_per_s"]
+    if "lockstep" not in skip:
+        say(f"lock-step graph, {args.lockstep_duration:g} s simulated")
+        report["lockstep"] = measure_lockstep(
+            out / "runs" / "lockstep",
+            args.lockstep_duration,
+            controller=args.controller,
+            observer=args.observer,
+        )
+        report["lockstep_steps_per_s"] = report["lockstep"]["steps_per_s"]
+        floor = report.get("ring_floor_steps_per_s")
+        rate = report["lockstep_steps_per_s"]
+        report["lockstep_ratio"] = rate / floor if floor and rate else None
+    if "realtime" not in skip:
+        say(f"real-time graph at {args.realtime_rate:g} Hz, {args.realtime_duration:g} s")
+        report["realtime"] = measure_realtime(
+            out / "runs" / "realtime",
+            args.realtime_duration,
+            args.realtime_rate,
+            controller=args.controller,
+            observer=args.observer,
+        )
+
+
+def _measure_cores(
+    args: argparse.Namespace,
+    out: Path,
+    skip: set[str],
+    report: dict[str, Any],
+    say: Callable[[str], None],
+) -> None:
+    """Sections 4-6 of `benchmark_perf` into `report`: the cores, fuzzy, batch engine."""
+    if "core" not in skip:
+        say(f"core step, {args.core_steps} steps in-process")
+        report["core"] = measure_core(args.core_steps)
+        report["core_step_us"] = report["core"]["core_step_us"]
+    if "fuzzy" not in skip:
+        say(f"fuzzy engine against scikit-fuzzy, {args.fuzzy_calls} calls")
+        report["fuzzy"] = measure_fuzzy(args.fuzzy_calls, args.fuzzy_calls, args.skfuzzy_calls)
+        batch = report["fuzzy"].get("batch_of_4")
+        report["fuzzy_speedup_vs_skfuzzy"] = batch["speedup"] if batch else None
+    if "batch" not in skip:
+        say(
+            f"batch engine, {len(BATCH_SCENARIOS) * len(BATCH_CONTROLLERS) * args.batch_seeds}"
+            f" runs of {args.batch_duration:g} s on both cores"
+        )
+        report["batch"] = measure_batch(
+            out, args.batch_seeds, args.batch_duration, args.match_duration, say
+        )
+        report["batch_matrix_wall_s"] = report["batch"]["batch_matrix_wall_s"]
+        report["batch_matches_ros"] = bool(report["batch"]["batch_matches_ros"])
+
+
 def benchmark_perf(args: argparse.Namespace) -> int:
     """Run the measurements not skipped, write DIR/perf.json and DIR/perf.md."""
     for name in ("ring_laps", "core_steps", "fuzzy_calls", "skfuzzy_calls"):
@@ -1084,54 +1169,8 @@ def benchmark_perf(args: argparse.Namespace) -> int:
     from sinus_bringup.run.processes import OrchestrationError
 
     try:
-        if "ring" not in skip:
-            # The floor with the executor the graph's nodes spin, and with the other one.
-            for kind in _executors():
-                say(f"ring of {RING_SIZE} processes, {args.ring_laps} laps, {kind} executor")
-                ring = measure_ring(out / "runs" / f"ring_{kind}", args.ring_laps, kind)
-                report.setdefault("ring", ring)
-                report.setdefault("ring_by_executor", {})[kind] = ring["laps_per_s"]
-            report["ring_floor_steps_per_s"] = report["ring"]["laps_per_s"]
-        if "lockstep" not in skip:
-            say(f"lock-step graph, {args.lockstep_duration:g} s simulated")
-            report["lockstep"] = measure_lockstep(
-                out / "runs" / "lockstep",
-                args.lockstep_duration,
-                controller=args.controller,
-                observer=args.observer,
-            )
-            report["lockstep_steps_per_s"] = report["lockstep"]["steps_per_s"]
-            floor = report.get("ring_floor_steps_per_s")
-            rate = report["lockstep_steps_per_s"]
-            report["lockstep_ratio"] = rate / floor if floor and rate else None
-        if "realtime" not in skip:
-            say(f"real-time graph at {args.realtime_rate:g} Hz, {args.realtime_duration:g} s")
-            report["realtime"] = measure_realtime(
-                out / "runs" / "realtime",
-                args.realtime_duration,
-                args.realtime_rate,
-                controller=args.controller,
-                observer=args.observer,
-            )
-        if "core" not in skip:
-            say(f"core step, {args.core_steps} steps in-process")
-            report["core"] = measure_core(args.core_steps)
-            report["core_step_us"] = report["core"]["core_step_us"]
-        if "fuzzy" not in skip:
-            say(f"fuzzy engine against scikit-fuzzy, {args.fuzzy_calls} calls")
-            report["fuzzy"] = measure_fuzzy(args.fuzzy_calls, args.fuzzy_calls, args.skfuzzy_calls)
-            batch = report["fuzzy"].get("batch_of_4")
-            report["fuzzy_speedup_vs_skfuzzy"] = batch["speedup"] if batch else None
-        if "batch" not in skip:
-            say(
-                f"batch engine, {len(BATCH_SCENARIOS) * len(BATCH_CONTROLLERS) * args.batch_seeds}"
-                f" runs of {args.batch_duration:g} s on both cores"
-            )
-            report["batch"] = measure_batch(
-                out, args.batch_seeds, args.batch_duration, args.match_duration, say
-            )
-            report["batch_matrix_wall_s"] = report["batch"]["batch_matrix_wall_s"]
-            report["batch_matches_ros"] = bool(report["batch"]["batch_matches_ros"])
+        _measure_graph(args, out, skip, report, say)
+        _measure_cores(args, out, skip, report, say)
     except OrchestrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

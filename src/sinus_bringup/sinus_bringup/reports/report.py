@@ -715,6 +715,25 @@ class RunReport:
     tip_error_mm: dict[str, float] | None = None
 
 
+def draw_model_fit(
+    data: RunData, path: Path, model: IdentifiedModel, horizon: int, title: str
+) -> str:
+    """model_fit.png of a run, on its longest piece of consecutive steps with both a
+    measurement and a command; "" when drawn, else why not."""
+    t_in, y_in, u_in = data.input_stamps, data.input_positions, data.input_commands
+    pieces = contiguous_pieces(t_in, u_in)
+    if not pieces or max(p.size for p in pieces) <= horizon + 1:
+        return f"fewer than {horizon + 2} consecutive steps with both a measurement and a command"
+    segments = [Segment(y_in[p], np.array([u_in[int(t_in[k])] for k in p])) for p in pieces]
+    longest = int(np.argmax([p.size for p in pieces]))
+    seg = segments[longest]
+    warmup = min(round(0.2 / model.dt), max(0, len(seg) // 4))
+    predictions = model_predictions(model, seg.y, seg.u, horizon)
+    fits = model_fits(model, segments, horizon, warmup)
+    figure_model_fit(path, t_in[pieces[longest]], seg.y, predictions, fits, horizon, title)
+    return ""
+
+
 def draw_run(
     data: RunData, out: Path, directory: str, model: IdentifiedModel, horizon: int
 ) -> RunReport:
@@ -736,28 +755,10 @@ def draw_run(
         report.papers[name] = paper_figure(name, condition, data.controller)
 
     if "model_fit" in possible:
-        t_in, y_in, u_in = data.input_stamps, data.input_positions, data.input_commands
-        pieces = contiguous_pieces(t_in, u_in)
-        if not pieces or max(p.size for p in pieces) <= horizon + 1:
-            report.skipped["model_fit"] = (
-                f"fewer than {horizon + 2} consecutive steps with both a measurement and a command"
-            )
+        why = draw_model_fit(data, target / "model_fit.png", model, horizon, titled("model_fit"))
+        if why:
+            report.skipped["model_fit"] = why
         else:
-            segments = [Segment(y_in[p], np.array([u_in[int(t_in[k])] for k in p])) for p in pieces]
-            longest = int(np.argmax([p.size for p in pieces]))
-            seg = segments[longest]
-            warmup = min(round(0.2 / model.dt), max(0, len(seg) // 4))
-            predictions = model_predictions(model, seg.y, seg.u, horizon)
-            fits = model_fits(model, segments, horizon, warmup)
-            figure_model_fit(
-                target / "model_fit.png",
-                t_in[pieces[longest]],
-                seg.y,
-                predictions,
-                fits,
-                horizon,
-                titled("model_fit"),
-            )
             done("model_fit")
     if "fault_estimates" in possible and rec is not None:
         estimates = [o for o in data.overlays if "actuator_fault" in o.arrays]

@@ -8,7 +8,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sinus_bringup.run.processes import NodeProcess, OrchestrationError, wait_until
+from sinus_bringup.run.processes import NodeProcess, wait_until
+from sinus_common.domains import OrchestrationError
 
 NODE_STOP_TIMEOUT_S = 10.0
 DRAIN_TIMEOUT_S = 15.0
