@@ -6,27 +6,13 @@ import numpy as np
 import pytest
 from mcap_ros2.reader import read_ros2_messages
 
-from sinus_bringup.record.bag_io import TYPESTORE, BagWriter, read_messages, read_raw
+from sinus_bringup.record.bag_io import BagWriter, read_messages, read_raw
 from sinus_common import contract
-
-
-def joint_state_cdr(t_ns: int, value: float) -> bytes:
-    """CDR of a JointState as a publisher sends it (rosbags' serializer: no trailing pad)."""
-    cls = TYPESTORE.types["sensor_msgs/msg/JointState"]
-    header = TYPESTORE.types["std_msgs/msg/Header"]
-    stamp = TYPESTORE.types["builtin_interfaces/msg/Time"]
-    msg = cls(
-        header=header(stamp=stamp(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=""),
-        name=["translation", "rotation", "deflection", "gripper"],
-        position=np.full(4, value),
-        velocity=np.zeros(0),
-        effort=np.zeros(0),
-    )
-    return bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+from sinus_common.testing import joint_state_cdr
 
 
 def write_bag(path: Path, n: int) -> list[bytes]:
-    payloads = [joint_state_cdr(i * 2_000_000, float(i)) for i in range(n)]
+    payloads = [joint_state_cdr(i * 2_000_000, np.full(4, float(i))) for i in range(n)]
     with BagWriter(path) as writer:
         writer.add_topic(
             contract.MEASURED_JS.name, contract.MEASURED_JS.msgtype, [contract.MEASURED_JS.qos]

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from sinus_bringup.record.bag_io import (
-    TYPESTORE,
     BagError,
     BagWriter,
     RawMessage,
@@ -25,25 +24,16 @@ from sinus_bringup.record.bag_io import (
     require_topics,
 )
 from sinus_common import contract
+from sinus_common.testing import joint_state_cdr
 
 STEP_NS = 2_000_000  # 500 Hz
 MEASURED = contract.MEASURED_JS
 COMMAND = contract.SERVO_JF
 
 
-def joint_state_cdr(t_ns: int, value: float) -> bytes:
-    """CDR of a JointState as a publisher sends it (rosbags' serializer: no trailing pad)."""
-    cls = TYPESTORE.types["sensor_msgs/msg/JointState"]
-    header = TYPESTORE.types["std_msgs/msg/Header"]
-    stamp = TYPESTORE.types["builtin_interfaces/msg/Time"]
-    msg = cls(
-        header=header(stamp=stamp(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=""),
-        name=["translation", "rotation", "deflection", "gripper"],
-        position=np.full(4, value),
-        velocity=np.zeros(0),
-        effort=np.full(4, -value),
-    )
-    return bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+def measured_cdr(t_ns: int, value: float) -> bytes:
+    """A JointState whose positions are `value` and efforts `-value` (no velocities)."""
+    return joint_state_cdr(t_ns, np.full(4, value), (), np.full(4, -value))
 
 
 def write_bag(path: Path, steps: int, *, chunk_every: int = 40) -> list[RawMessage]:
@@ -56,7 +46,7 @@ def write_bag(path: Path, steps: int, *, chunk_every: int = 40) -> list[RawMessa
         for k in range(steps):
             for i, topic in enumerate((MEASURED, COMMAND)):
                 t_ns = k * STEP_NS + i * 1000
-                cdr = joint_state_cdr(t_ns, float(k) + 0.5 * i)
+                cdr = measured_cdr(t_ns, float(k) + 0.5 * i)
                 writer.write(topic.name, t_ns, cdr)
                 written.append(RawMessage(topic.name, topic.msgtype, t_ns, cdr))
             if (k + 1) % chunk_every == 0:
@@ -187,9 +177,9 @@ def test_open_writer_leaves_a_readable_bag_after_each_flush(tmp_path: Path) -> N
     writer.__enter__()
     writer.add_topic(MEASURED.name, MEASURED.msgtype, [MEASURED.qos])
     for k in range(30):
-        writer.write(MEASURED.name, k * STEP_NS, joint_state_cdr(k * STEP_NS, float(k)))
+        writer.write(MEASURED.name, k * STEP_NS, measured_cdr(k * STEP_NS, float(k)))
     writer.flush()
-    writer.write(MEASURED.name, 30 * STEP_NS, joint_state_cdr(30 * STEP_NS, 30.0))  # in memory
+    writer.write(MEASURED.name, 30 * STEP_NS, measured_cdr(30 * STEP_NS, 30.0))  # in memory
     copy = tmp_path / "killed"
     copy.mkdir()
     shutil.copy(bag / "bag.mcap", copy / "bag.mcap")
@@ -204,7 +194,7 @@ def test_writer_flushes_on_its_own_every_period(tmp_path: Path) -> None:
     writer.__enter__()
     writer.add_topic(MEASURED.name, MEASURED.msgtype, [MEASURED.qos])
     for k in range(5):
-        writer.write(MEASURED.name, k * STEP_NS, joint_state_cdr(k * STEP_NS, float(k)))
+        writer.write(MEASURED.name, k * STEP_NS, measured_cdr(k * STEP_NS, float(k)))
     try:
         assert inspect_bag(bag).message_count == 5
     finally:

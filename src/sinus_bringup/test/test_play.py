@@ -37,6 +37,7 @@ from sinus_bringup.record.bag_io import (
 )
 from sinus_bringup.run import processes
 from sinus_common import contract
+from sinus_common.testing import joint_state_cdr
 
 STEP_NS = 20_000_000  # 50 Hz
 STEPS = 51  # 0 .. 1.0 s
@@ -45,18 +46,9 @@ MEASURED = contract.MEASURED_JS.name
 COMMAND = contract.SERVO_JF.name
 
 
-def joint_state_cdr(t_ns: int, value: float) -> bytes:
-    cls = TYPESTORE.types["sensor_msgs/msg/JointState"]
-    header = TYPESTORE.types["std_msgs/msg/Header"]
-    stamp = TYPESTORE.types["builtin_interfaces/msg/Time"]
-    msg = cls(
-        header=header(stamp=stamp(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=""),
-        name=["translation", "rotation", "deflection", "gripper"],
-        position=np.full(4, value),
-        velocity=np.zeros(0),
-        effort=np.full(4, -value),
-    )
-    return bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+def measured_cdr(t_ns: int, value: float) -> bytes:
+    """A JointState whose positions are `value` and efforts `-value` (no velocities)."""
+    return joint_state_cdr(t_ns, np.full(4, value), (), np.full(4, -value))
 
 
 def clock_cdr(t_ns: int) -> bytes:
@@ -75,8 +67,8 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
         for k in range(STEPS):
             t = k * STEP_NS
             writer.write(contract.CLOCK.name, t, clock_cdr(t + RECORDED_CLOCK_OFFSET_NS))
-            writer.write(MEASURED, t, joint_state_cdr(t, float(k)))
-            writer.write(COMMAND, t + 1_000_000, joint_state_cdr(t, k + 0.5))
+            writer.write(MEASURED, t, measured_cdr(t, float(k)))
+            writer.write(COMMAND, t + 1_000_000, measured_cdr(t, k + 0.5))
             if k == 30:
                 writer.flush()  # two chunks, so a cut can fall between them
     return path
@@ -199,21 +191,6 @@ def test_bad_bags_are_one_line_and_exit_2(
 # --- playing to a listener ----------------------------------------------------------------
 
 
-@pytest.fixture
-def domain() -> Iterator[int]:
-    with processes.isolated_domain() as domain_id:
-        yield domain_id
-
-
-@pytest.fixture
-def context(domain: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    yield ctx
-    ctx.try_shutdown()
-
-
 LISTEN_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
@@ -262,11 +239,11 @@ class Listener:
 
 
 @pytest.fixture
-def listen(context: Any) -> Iterator[Callable[..., Listener]]:
+def listen(rclpy_context: Any) -> Iterator[Callable[..., Listener]]:
     made: list[Listener] = []
 
     def make(raw_topics: dict[str, type], clock: bool = False) -> Listener:
-        made.append(Listener(context, raw_topics, clock))
+        made.append(Listener(rclpy_context, raw_topics, clock))
         return made[-1]
 
     yield make
@@ -311,14 +288,14 @@ class PlayerProcess:
 
 
 @pytest.fixture
-def start_player(domain: int) -> Iterator[Callable[..., PlayerProcess]]:
+def start_player(ros_domain: int) -> Iterator[Callable[..., PlayerProcess]]:
     started: list[PlayerProcess] = []
 
     def start(*args: str, installed: bool = False) -> PlayerProcess:
         # Playing starts once the listener is discovered: no message goes out unheard.
         cut = args.index("--ros-args") if "--ros-args" in args else len(args)
         command = [*args[:cut], "--wait-for-subscribers", *args[cut:]]
-        started.append(PlayerProcess(domain, command, installed=installed))
+        started.append(PlayerProcess(ros_domain, command, installed=installed))
         return started[-1]
 
     yield start
@@ -456,11 +433,11 @@ def test_truncated_bag_plays_what_was_recovered(
     assert f"play: {info.recovery_note}" in player.stdout
 
 
-def test_bad_bag_exits_2_with_one_line(tmp_path: Path, domain: int) -> None:
+def test_bad_bag_exits_2_with_one_line(tmp_path: Path, ros_domain: int) -> None:
     shutil.rmtree(tmp_path, ignore_errors=True)
     result = subprocess.run(
         [str(processes.executable("sinus_bringup", "play")), str(tmp_path)],
-        env=processes.ros_environment(domain),
+        env=processes.ros_environment(ros_domain),
         capture_output=True,
         text=True,
         timeout=60,
