@@ -39,6 +39,24 @@ def finished_run(out: Path, *args: str) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())  # type: ignore[no-any-return]
 
 
+def made_run(
+    factory: pytest.TempPathFactory, group: str, name: str, *args: str
+) -> tuple[Path, dict[str, Any]]:
+    """A finished run in a fresh temporary GROUP directory, as NAME: (run dir, summary)."""
+    out = factory.mktemp(group) / name
+    return out, finished_run(out, *args)
+
+
+def run_fixture(group: str, name: str, *args: str, scope: str = "module") -> Any:
+    """A pytest fixture (of `scope`) giving `made_run(group, name, *args)`'s (dir, summary)."""
+
+    @pytest.fixture(scope=scope)  # type: ignore[call-overload]
+    def fixture(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+        return made_run(tmp_path_factory, group, name, *args)
+
+    return fixture
+
+
 def normal_lockstep_run(out: Path) -> dict[str, Any]:
     """The normal scenario under FLC in lock-step, LOCKSTEP_SECONDS long, seed SEED."""
     return finished_run(

@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SEED, finished_run, run_scenario
+from conftest import SEED, run_fixture, run_scenario
 
 from sinus_bringup.analysis.fdi_score import events_from_steps, load_recording
+from sinus_bringup.analysis.rundir import header_stamp as stamp
 from sinus_bringup.record.bag_io import read_messages
 from sinus_common.joints import JOINT_NAMES
 from sinus_fdi_observer.model import default_model_path, load_model
@@ -21,19 +22,13 @@ from sinus_robot_sim.slave import default_plant_file
 OBSERVER = "ts_rflo"
 
 
-@pytest.fixture(scope="session")
-def fault_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("fdi") / "actuator_sensor"
-    summary = finished_run(
-        out,
-        *("--scenario", "actuator_sensor", "--controller", "flc", "--observer", OBSERVER),
-        *("--seed", str(SEED)),
-    )
-    return out, summary
-
-
-def stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+fault_run = run_fixture(
+    "fdi",
+    "actuator_sensor",
+    *("--scenario", "actuator_sensor", "--controller", "flc", "--observer", OBSERVER),
+    *("--seed", str(SEED)),
+    scope="session",
+)
 
 
 def test_only_the_recorder_reads_the_ground_truth(fault_run: tuple[Path, dict[str, Any]]) -> None:

@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SEED, finished_run, run_scenario
+from conftest import SEED, run_fixture, run_scenario
 
+from sinus_bringup.analysis.rundir import header_stamp as stamp
 from sinus_bringup.analysis.summary import paired
 from sinus_bringup.record.bag_io import read_messages
 from sinus_common import contract
@@ -21,20 +22,14 @@ DURATION_S = 4.0
 STALE = "observer estimates stale: FLC on the measurement"
 
 
-def stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
-@pytest.fixture(scope="session")
-def killed_observer_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("ftc") / "actuator_adaptive_killed"
-    summary = finished_run(
-        out,
-        *("--scenario", "actuator", "--controller", "adaptive", "--seed", str(SEED)),
-        *("--duration", str(DURATION_S), "--kill", f"diagnosis@{KILL_S}"),
-        *("--restart-after", str(RESTART_AFTER_S)),
-    )
-    return out, summary
+killed_observer_run = run_fixture(
+    "ftc",
+    "actuator_adaptive_killed",
+    *("--scenario", "actuator", "--controller", "adaptive", "--seed", str(SEED)),
+    *("--duration", str(DURATION_S), "--kill", f"diagnosis@{KILL_S}"),
+    *("--restart-after", str(RESTART_AFTER_S)),
+    scope="session",
+)
 
 
 @pytest.fixture(scope="session")

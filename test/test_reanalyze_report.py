@@ -20,8 +20,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SEED, finished_run
+from conftest import SEED, run_fixture
 
+from sinus_bringup.analysis.rundir import header_stamp as stamp
 from sinus_bringup.record.bag_io import BagWriter, read_messages, read_raw_messages
 from sinus_common import contract
 
@@ -71,10 +72,6 @@ def assert_one_line_error(result: subprocess.CompletedProcess[str], *phrases: st
         assert phrase in lines[0], lines[0]
 
 
-def stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
 def recorded_streams(bag: Path) -> dict[str, dict[int, np.ndarray]]:
     """The bag's /fdi/* streams by estimates.npz array name, then by stamp."""
     out: dict[str, dict[int, np.ndarray]] = {}
@@ -105,15 +102,12 @@ def assert_reproduces(estimates: Path, bag: Path, *, complete: bool = True) -> i
     return len(row)
 
 
-@pytest.fixture(scope="module")
-def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("record") / "actuator_sensor_adaptive"
-    summary = finished_run(
-        out,
-        *("--scenario", "actuator_sensor", "--controller", "adaptive"),
-        *("--observer", OBSERVER, "--duration", "3", "--seed", str(SEED)),
-    )
-    return out, summary
+recorded_run = run_fixture(
+    "record",
+    "actuator_sensor_adaptive",
+    *("--scenario", "actuator_sensor", "--controller", "adaptive"),
+    *("--observer", OBSERVER, "--duration", "3", "--seed", str(SEED)),
+)
 
 
 def test_reanalysis_with_the_recorded_parameters_reproduces_the_graph(

@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
-from conftest import SEED, finished_run
+from conftest import SEED, finished_run, run_fixture
 
 from sinus_bringup.bench.reliability import (
     ERROR,
@@ -58,13 +57,9 @@ def _first(rec: Recorded, name: str, levels: tuple[int, ...], after_ns: int = -1
 # ------------------------------------------------------------------ bad input
 
 
-@pytest.fixture(scope="module")
-def bad_input_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("safety") / "bad_state"
-    summary = finished_run(
-        out, *NORMAL, "--duration", "2", "--inject", "bad:/slave/measured_js@0.3"
-    )
-    return out, summary
+bad_input_run = run_fixture(
+    "safety", "bad_state", *NORMAL, "--duration", "2", "--inject", "bad:/slave/measured_js@0.3"
+)
 
 
 def test_every_kind_of_bad_message_was_published_into_the_graph(
@@ -114,20 +109,17 @@ def test_the_dropped_messages_show_on_diagnostics(
 # ------------------------------------------------------------------ intruders
 
 
-@pytest.fixture(scope="module")
-def intruder_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("safety") / "intruders"
-    summary = finished_run(
-        out,
-        *NORMAL,
-        # Each rogue publishes for 1.5 s of run time (seconds of wall time): its first
-        # message can only come once DDS discovery matched it, and naming it waits for
-        # discovery too (fractions of a second with config/fastdds_discovery.xml).
-        *("--duration", "9"),
-        *("--inject", "rogue:/master/setpoint_js@0.5+1.5"),
-        *("--inject", "rogue:/slave/servo_jf@3.0+1.5"),
-    )
-    return out, summary
+# Each rogue publishes for 1.5 s of run time (seconds of wall time): its first
+# message can only come once DDS discovery matched it, and naming it waits for
+# discovery too (fractions of a second with config/fastdds_discovery.xml).
+intruder_run = run_fixture(
+    "safety",
+    "intruders",
+    *NORMAL,
+    *("--duration", "9"),
+    *("--inject", "rogue:/master/setpoint_js@0.5+1.5"),
+    *("--inject", "rogue:/slave/servo_jf@3.0+1.5"),
+)
 
 
 def _intrusion(
@@ -211,22 +203,19 @@ def test_after_the_intruders_left_the_slave_follows_again(
 # ------------------------------------------------------------------ crashes
 
 
-@pytest.fixture(scope="module")
-def master_killed_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("safety") / "master_killed"
-    summary = finished_run(
-        # A restarted node takes seconds of wall time to come up, while the loop goes on
-        # (held): the run is long enough for it to take over again.
-        out,
-        *NORMAL,
-        "--duration",
-        "6",
-        "--kill",
-        "master@1.0",
-        "--restart-after",
-        "0.5",
-    )
-    return out, summary
+# A restarted node takes seconds of wall time to come up, while the loop goes on
+# (held): the run is long enough for it to take over again.
+master_killed_run = run_fixture(
+    "safety",
+    "master_killed",
+    *NORMAL,
+    "--duration",
+    "6",
+    "--kill",
+    "master@1.0",
+    "--restart-after",
+    "0.5",
+)
 
 
 def test_without_setpoints_the_controller_holds_and_recovers_without_a_jump(
@@ -249,24 +238,19 @@ def test_without_setpoints_the_controller_holds_and_recovers_without_a_jump(
     assert summary["lost"] == 0
 
 
-@pytest.fixture(scope="module")
-def controller_killed_run(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("safety") / "controller_killed"
-    summary = finished_run(
-        # Braking, the plant steps slower than real time (lockstep_brake_period_s): the
-        # restarted controller (seconds to come up) catches up and takes over.
-        out,
-        *NORMAL,
-        "--duration",
-        "5",
-        "--kill",
-        "controller@1.0",
-        "--restart-after",
-        "0.5",
-    )
-    return out, summary
+# Braking, the plant steps slower than real time (lockstep_brake_period_s): the
+# restarted controller (seconds to come up) catches up and takes over.
+controller_killed_run = run_fixture(
+    "safety",
+    "controller_killed",
+    *NORMAL,
+    "--duration",
+    "5",
+    "--kill",
+    "controller@1.0",
+    "--restart-after",
+    "0.5",
+)
 
 
 def test_without_commands_the_plant_brakes_and_recovers(

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from sinus_bringup.record.bag_io import read_messages
+from sinus_bringup.run.graph import NODES
 from sinus_bringup.run.processes import (
     NodeProcess,
     executable,
@@ -27,14 +28,6 @@ from sinus_bringup.run.processes import (
 )
 from sinus_common.node import UP_MESSAGE
 
-NODES = (
-    ("plant", "sinus_robot_sim", "plant_node"),
-    ("bridge", "sinus_robot_sim", "bridge_node"),
-    ("diagnosis", "sinus_fdi_observer", "diagnosis_node"),
-    ("controller", "sinus_ftc_controller", "controller_node"),
-    ("master", "sinus_master_input", "master_node"),
-    ("recorder", "sinus_bringup", "recorder"),
-)
 EXIT_WITHIN_S = 2.0
 
 

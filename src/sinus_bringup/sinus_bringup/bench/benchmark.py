@@ -41,6 +41,7 @@ from sinus_bringup.analysis.fdi_score import (
     score,
 )
 from sinus_bringup.analysis.summary import tip_errors_of_bag
+from sinus_bringup.reports.cells import cell
 from sinus_fdi_observer.model import load_model
 from sinus_fdi_observer.pipeline import build_core, replay
 from sinus_fdi_observer.settings import default_settings_path
@@ -200,11 +201,7 @@ def aggregate(per_run: list[dict[str, Any]], observer: str) -> dict[str, Any]:
 
 
 def _fmt(value: Any, digits: int = 1) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.{digits}f}"
-    return str(value)
+    return cell(value, digits, bools=False)
 
 
 def markdown(report: dict[str, Any]) -> str:

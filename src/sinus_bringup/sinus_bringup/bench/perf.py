@@ -77,6 +77,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from sinus_bringup.reports.cells import cell
+
 FloatArray = npt.NDArray[np.float64]
 
 RING_SIZE = 5
@@ -833,17 +835,7 @@ def measure_fuzzy(
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return str(value)
-        return f"{value:.{digits}g}"
-    return str(value)
+    return cell(value, digits, general=True)
 
 
 def _graph_lines(report: Mapping[str, Any]) -> list[str]:

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from sinus_bringup.analysis.rundir import read_streams
+from sinus_bringup.reports.cells import cell
 from sinus_common import contract
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -414,6 +415,11 @@ def judge_link(rec: Recorded, summary: dict[str, Any], _ctx: dict[str, Any]) -> 
     }
 
 
+def _bad_input_case(name: str, what: str, base: tuple[str, ...], inject: str, status: str) -> Case:
+    """Bad messages injected into run `base`, judged against `base` run without them."""
+    return Case(name, what, (*base, "--inject", inject), judge_bad_input(status), reference=base)
+
+
 def cases() -> list[Case]:
     normal = ("--scenario", "normal", "--controller", "flc", "--duration", "3")
     longer = ("--scenario", "normal", "--controller", "flc", "--duration", "6")
@@ -462,26 +468,26 @@ def cases() -> list[Case]:
             (*normal, "--kill", "recorder@1.0"),
             judge_recorder_killed,
         ),
-        Case(
+        _bad_input_case(
             "bad_state",
             "malformed messages on /slave/measured_js from 0.5 s for 1 s",
-            (*normal, "--inject", "bad:/slave/measured_js@0.5+1.0"),
-            judge_bad_input("controller: input"),
-            reference=normal,
+            normal,
+            "bad:/slave/measured_js@0.5+1.0",
+            "controller: input",
         ),
-        Case(
+        _bad_input_case(
             "bad_plant_state",
             "malformed messages on /slave/plant/measured_js from 0.5 s for 1 s",
-            (*normal, "--inject", "bad:/slave/plant/measured_js@0.5+1.0"),
-            judge_bad_input("bridge: input"),
-            reference=normal,
+            normal,
+            "bad:/slave/plant/measured_js@0.5+1.0",
+            "bridge: input",
         ),
-        Case(
+        _bad_input_case(
             "bad_estimates",
             "malformed messages on /fdi/state_estimate from 1 s for 1 s (adaptive)",
-            (*adaptive, "--inject", "bad:/fdi/state_estimate@1.0+1.0"),
-            judge_bad_input("controller: input"),
-            reference=adaptive,
+            adaptive,
+            "bad:/fdi/state_estimate@1.0+1.0",
+            "controller: input",
         ),
         Case(
             "rogue_setpoints",
@@ -596,15 +602,7 @@ def config_error_case(out: Path) -> dict[str, Any]:
 
 
 def markdown(report: dict[str, Any]) -> str:
-    def f(v: Any, digits: int = 3) -> str:
-        if v is None:
-            return "-"
-        if isinstance(v, bool):
-            return "yes" if v else "no"
-        if isinstance(v, float):
-            return f"{v:.{digits}f}"
-        return str(v)
-
+    f = cell
     lines = [
         "# Reliability",
         "",

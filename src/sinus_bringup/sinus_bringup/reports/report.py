@@ -71,6 +71,7 @@ from sinus_bringup.analysis.rundir import (
 )
 from sinus_bringup.analysis.summary import error_stats_mm, paired
 from sinus_bringup.record.bag_io import BagInfo
+from sinus_bringup.reports.cells import cell
 from sinus_common import contract
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_fdi_observer.identification import Segment, evaluate_all, evaluation_segments
@@ -815,13 +816,7 @@ def draw_run(
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return "-" if not np.isfinite(value) else f"{value:.{digits}f}"
-    return str(value)
+    return cell(value, digits, nonfinite="-")
 
 
 def summary_rows(summary: dict[str, Any], report: RunReport) -> list[tuple[str, str]]:

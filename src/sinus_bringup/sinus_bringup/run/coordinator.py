@@ -248,16 +248,10 @@ class Run:
         return summary
 
     def identity(self) -> RunIdentity:
-        opts = self.opts
+        o = self.opts
+        scenario, steps = self.scenario.name, self.steps
         return RunIdentity(
-            scenario=self.scenario.name,
-            controller=opts.controller,
-            observer=opts.observer,
-            mode=opts.mode,
-            seed=opts.seed,
-            rate_hz=opts.rate_hz,
-            duration_s=self.duration_s,
-            steps=self.steps,
+            scenario, o.controller, o.observer, o.mode, o.seed, o.rate_hz, self.duration_s, steps
         )
 
 
