@@ -148,13 +148,18 @@ class StatusArray:
     statuses: tuple[Status, ...]
 
 
+def _level(level: Any) -> int:
+    """A status level: an int in the bag's messages, one byte in rclpy's."""
+    return int.from_bytes(level, "little") if isinstance(level, bytes) else int(level)
+
+
 def status_arrays(messages: Iterable[Any]) -> list[StatusArray]:
     """DiagnosticArray messages (rclpy's or the bag's) as StatusArrays, in the order given."""
     return [
         StatusArray(
             header_stamp(msg),
             tuple(
-                Status(s.name, int(s.level), s.message, {kv.key: kv.value for kv in s.values})
+                Status(s.name, _level(s.level), s.message, {kv.key: kv.value for kv in s.values})
                 for s in msg.status
             ),
         )
