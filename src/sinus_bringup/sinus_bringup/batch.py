@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from sinus_bringup import scenario_files
+from sinus_bringup.analysis.fdi_score import fault_lines
 from sinus_bringup.engine.batch import (
     ENGINE,
     BatchResult,
@@ -34,7 +35,6 @@ from sinus_bringup.engine.batch import (
     run_many,
 )
 from sinus_bringup.engine.compare import compare_with_bag
-from sinus_bringup.fdi_score import fault_lines
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_ftc_controller.controller_core import CONTROLLERS
 

@@ -3,7 +3,7 @@ passes over the master link's status (`fault truth: master link`)."""
 
 from __future__ import annotations
 
-from sinus_bringup import fdi_score
+from sinus_bringup.analysis import fdi_score
 from sinus_robot_sim.bridge_core import BridgeCore
 from sinus_robot_sim.bridge_messages import truth_array
 from sinus_robot_sim.faults import FaultSpec

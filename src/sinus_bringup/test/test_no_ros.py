@@ -17,8 +17,8 @@ ENGINE_MODULES = (
     "sinus_bringup.engine.batch",
     "sinus_bringup.engine.compare",
     "sinus_bringup.batch",
-    "sinus_bringup.summary",
-    "sinus_bringup.fdi_score",
+    "sinus_bringup.analysis.summary",
+    "sinus_bringup.analysis.fdi_score",
 )
 CORE_MODULES = (
     "sinus_fdi_observer.pipeline",

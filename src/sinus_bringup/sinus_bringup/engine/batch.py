@@ -31,16 +31,16 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_bringup import scenario_files
-from sinus_bringup.engine.nodes import build_ring, node_parameters
-from sinus_bringup.engine.step import Ring, StepRecord
-from sinus_bringup.fdi_score import (
+from sinus_bringup.analysis.fdi_score import (
     JointEvents,
     Recording,
     TruthFault,
     events_from_steps,
     score,
 )
-from sinus_bringup.summary import error_stats_mm, paired, tip_errors
+from sinus_bringup.analysis.summary import error_stats_mm, paired, tip_errors
+from sinus_bringup.engine.nodes import build_ring, node_parameters
+from sinus_bringup.engine.step import Ring, StepRecord
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_fdi_observer.diagnosis import DiagnosisStep
 from sinus_fdi_observer.observers import OBSERVERS

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from sinus_bringup.analysis.fdi_score import JointEvents, load_recording
 from sinus_bringup.engine.batch import BatchResult
-from sinus_bringup.fdi_score import JointEvents, load_recording
 from sinus_common.joints import JOINT_NAMES
 from sinus_robot_sim.faults import NS_PER_S
 
@@ -143,7 +143,7 @@ def compare_with_bag(result: BatchResult, bag_path: str | Path) -> dict[str, Any
 
 def _recorded(bag: Path) -> tuple[dict[str, dict[int, Any]], int]:
     """The compared topics' messages by stamp, and the graph controller's fallback steps."""
-    from sinus_bringup.bag_io import read_messages
+    from sinus_bringup.record.bag_io import read_messages
 
     topics = sorted({topic for topic, _ in COMPARED} | set(_POSES) | {"/diagnostics"})
     recorded: dict[str, dict[int, Any]] = {topic: {} for topic in topics}

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from sinus_bringup.bag_io import read_messages
+from sinus_bringup.analysis.rundir import StatusArray, Streams, read_streams, status_arrays
 from sinus_common import contract
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_robot_sim.faults import FAULT_CLASS, NOISE_KINDS, SENSOR_CHANNEL
@@ -38,10 +38,6 @@ FloatArray = npt.NDArray[np.float64]
 NS = 1_000_000_000
 DIAGNOSIS_PREFIX = "diagnosis: "
 TRUTH_PREFIX = "fault truth: "
-
-
-def _stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
 
 
 def _parse_stamp(text: str) -> int | None:
@@ -92,20 +88,25 @@ class Recording:
 
 
 def truth_from_messages(messages: Iterable[Any]) -> list[TruthFault]:
+    """Fault windows from /fault/truth messages (rclpy's or the bag's), given in stamp
+    order."""
+    return truth_from_statuses(status_arrays(messages))
+
+
+def truth_from_statuses(arrays: Iterable[StatusArray]) -> list[TruthFault]:
     """Fault windows from /fault/truth arrays, in stamp order."""
     faults: dict[int, TruthFault] = {}
     active_prev: set[int] = set()
-    for msg in messages:
-        t = _stamp(msg)
+    for array in arrays:
+        t = array.stamp_ns
         active_now: set[int] = set()
-        for status in msg.status:
+        for status in array.statuses:
             name = status.name[len(TRUTH_PREFIX) :]
             if not status.name.startswith(TRUTH_PREFIX) or name not in JOINT_NAMES:
                 continue  # e.g. "fault truth: master link": not a joint's fault
             joint = JOINT_NAMES.index(name)
-            values = {kv.key: kv.value for kv in status.values}
-            ids = [int(i) for i in values.get("ids", "").split(",") if i.strip()]
-            kinds = [k for k in values.get("active", "").split(",") if k.strip()]
+            ids = [int(i) for i in status.values.get("ids", "").split(",") if i.strip()]
+            kinds = [k for k in status.values.get("active", "").split(",") if k.strip()]
             for fid, kind in zip(ids, kinds, strict=False):
                 active_now.add(fid)
                 if fid not in faults:
@@ -120,16 +121,27 @@ def truth_from_messages(messages: Iterable[Any]) -> list[TruthFault]:
 
 
 def events_from_diagnostics(messages: Iterable[Any]) -> list[JointEvents]:
+    """Each joint's detections and identification from /diagnostics messages."""
+    return events_from_statuses(status_arrays(messages))
+
+
+def has_diagnosis(arrays: Iterable[StatusArray]) -> bool:
+    """Does /diagnostics hold the diagnosis node's per-joint statuses?"""
+    return any(s.name.startswith(DIAGNOSIS_PREFIX) for a in arrays for s in a.statuses)
+
+
+def events_from_statuses(arrays: Iterable[StatusArray]) -> list[JointEvents]:
+    """Each joint's detections and identification from /diagnostics arrays."""
     events = [JointEvents() for _ in JOINT_NAMES]
-    for msg in messages:
-        for status in msg.status:
+    for array in arrays:
+        for status in array.statuses:
             if not status.name.startswith(DIAGNOSIS_PREFIX):
                 continue
             name = status.name[len(DIAGNOSIS_PREFIX) :]
             if name not in JOINT_NAMES:
                 continue
             ev = events[JOINT_NAMES.index(name)]
-            values = {kv.key: kv.value for kv in status.values}
+            values = status.values
             detected = _parse_stamp(values.get("detected_stamp", ""))
             if detected is not None and detected not in ev.detections:
                 ev.detections.append(detected)
@@ -166,81 +178,71 @@ def estimates_from_steps(steps: list[Any]) -> dict[str, FloatArray]:
     }
 
 
-def _joints(values: Any) -> FloatArray | None:
-    """One channel of a joint message as a (4,) array, None if it has another length."""
-    a = np.asarray(values, dtype=float)
-    return a if a.shape == (N_JOINTS,) else None
+#: What `load_recording` reads.
+RECORDING_TOPICS = (
+    contract.MEASURED_JS.name,
+    contract.PLANT_MEASURED_JS.name,
+    contract.SERVO_JF.name,
+    contract.PLANT_SERVO_JF.name,
+    contract.FAULT_TRUTH.name,
+    contract.DIAGNOSTICS.name,
+    contract.FDI_STATE_ESTIMATE.name,
+    contract.FDI_SENSOR_FAULT_ESTIMATE.name,
+)
 
 
 def load_recording(bag: Path) -> Recording:
     """Read what scoring and offline replay need from a run's bag."""
-    topics = {
-        contract.MEASURED_JS.name,
-        contract.PLANT_MEASURED_JS.name,
-        contract.SERVO_JF.name,
-        contract.PLANT_SERVO_JF.name,
-        contract.FAULT_TRUTH.name,
-        contract.DIAGNOSTICS.name,
-        contract.FDI_STATE_ESTIMATE.name,
-        contract.FDI_SENSOR_FAULT_ESTIMATE.name,
-    }
-    measured: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
-    plant: dict[int, tuple[FloatArray, FloatArray]] = {}
-    commands: dict[int, FloatArray] = {}
-    plant_commands: dict[int, FloatArray] = {}
-    truth_msgs: list[Any] = []
-    diag_msgs: list[Any] = []
-    est_act: dict[int, FloatArray] = {}
-    est_sensor: dict[int, tuple[FloatArray, FloatArray]] = {}
-    for topic, _t, msg in read_messages(bag, topics=sorted(topics)):
-        if topic in (contract.FAULT_TRUTH.name, contract.DIAGNOSTICS.name):
-            (truth_msgs if topic == contract.FAULT_TRUTH.name else diag_msgs).append(msg)
-            continue
-        # A malformed joint message (an injected bad input the nodes dropped) is skipped.
-        pos, vel, eff = (_joints(msg.position), _joints(msg.velocity), _joints(msg.effort))
-        t = _stamp(msg)
-        if topic == contract.MEASURED_JS.name:
-            if pos is not None and vel is not None and eff is not None:
-                measured[t] = (pos, vel, eff)
-        elif topic == contract.PLANT_MEASURED_JS.name:
-            if pos is not None and eff is not None:
-                plant[t] = (pos, eff)
-        elif eff is None:
-            continue
-        elif topic == contract.SERVO_JF.name:
-            commands[t] = eff
-        elif topic == contract.PLANT_SERVO_JF.name:
-            plant_commands[t] = eff
-        elif topic == contract.FDI_STATE_ESTIMATE.name:
-            est_act[t] = eff
-        elif topic == contract.FDI_SENSOR_FAULT_ESTIMATE.name and pos is not None:
-            est_sensor[t] = (pos, eff)
-    stamps = np.array(sorted(t for t in measured if t in plant), dtype=np.int64)
-    zeros = np.zeros(N_JOINTS)
-    truth_msgs.sort(key=_stamp)
-    diag_msgs.sort(key=_stamp)
-    has_diagnosis = any(s.name.startswith(DIAGNOSIS_PREFIX) for m in diag_msgs for s in m.status)
-    estimates = None
-    if est_act:
-        estimates = {
-            "actuator": np.array([est_act.get(int(t), zeros) for t in stamps]),
-            "encoder": np.array([est_sensor.get(int(t), (zeros, zeros))[0] for t in stamps]),
-            "torque_sensor": np.array([est_sensor.get(int(t), (zeros, zeros))[1] for t in stamps]),
-        }
+    return recording_from_streams(read_streams(bag, RECORDING_TOPICS))
+
+
+def recording_from_streams(streams: Streams) -> Recording:
+    """The Recording of a run's streams (`rundir.read_streams`). A malformed joint message
+    (an injected bad input the nodes dropped) is left out."""
+    measured = streams.joint(contract.MEASURED_JS.name)
+    plant = streams.joint(contract.PLANT_MEASURED_JS.name)
+    q_meas = measured.by_stamp("position", need=("velocity", "effort"))
+    v_meas = measured.by_stamp("velocity", need=("position", "effort"))
+    e_meas = measured.by_stamp("effort", need=("position", "velocity"))
+    q_plant = plant.by_stamp("position", need=("effort",))
+    e_plant = plant.by_stamp("effort", need=("position",))
+    stamps = np.array(sorted(t for t in q_meas if t in q_plant), dtype=np.int64)
+    diagnostics = streams.status(contract.DIAGNOSTICS.name)
+
+    def rows(by_stamp: dict[int, FloatArray]) -> FloatArray:
+        return np.array([by_stamp[int(t)] for t in stamps]).reshape(-1, N_JOINTS)
+
     return Recording(
         stamps=stamps,
-        measured=np.array([measured[int(t)][0] for t in stamps]).reshape(-1, N_JOINTS),
-        measured_velocity=np.array([measured[int(t)][1] for t in stamps]).reshape(-1, N_JOINTS),
-        measured_effort=np.array([measured[int(t)][2] for t in stamps]).reshape(-1, N_JOINTS),
-        plant_position=np.array([plant[int(t)][0] for t in stamps]).reshape(-1, N_JOINTS),
-        plant_effort=np.array([plant[int(t)][1] for t in stamps]).reshape(-1, N_JOINTS),
-        commands=commands,
-        plant_commands=plant_commands,
-        truth=truth_from_messages(truth_msgs),
+        measured=rows(q_meas),
+        measured_velocity=rows(v_meas),
+        measured_effort=rows(e_meas),
+        plant_position=rows(q_plant),
+        plant_effort=rows(e_plant),
+        commands=streams.joint(contract.SERVO_JF.name).by_stamp("effort"),
+        plant_commands=streams.joint(contract.PLANT_SERVO_JF.name).by_stamp("effort"),
+        truth=truth_from_statuses(streams.status(contract.FAULT_TRUTH.name)),
         end_ns=int(stamps[-1]) if stamps.size else 0,
-        diagnostics=events_from_diagnostics(diag_msgs) if has_diagnosis else None,
-        estimates=estimates,
+        diagnostics=events_from_statuses(diagnostics) if has_diagnosis(diagnostics) else None,
+        estimates=_recorded_estimates(streams, stamps),
     )
+
+
+def _recorded_estimates(streams: Streams, stamps: np.ndarray) -> dict[str, FloatArray] | None:
+    """The diagnosis node's fault estimates at each stamp (zeros where it published none),
+    None when the bag has no /fdi/state_estimate."""
+    actuator = streams.joint(contract.FDI_STATE_ESTIMATE.name).by_stamp("effort")
+    sensor = streams.joint(contract.FDI_SENSOR_FAULT_ESTIMATE.name)
+    encoder = sensor.by_stamp("position", need=("effort",))
+    torque = sensor.by_stamp("effort", need=("position",))
+    if not actuator:
+        return None
+    zeros = np.zeros(N_JOINTS)
+    return {
+        "actuator": np.array([actuator.get(int(t), zeros) for t in stamps]),
+        "encoder": np.array([encoder.get(int(t), zeros) for t in stamps]),
+        "torque_sensor": np.array([torque.get(int(t), zeros) for t in stamps]),
+    }
 
 
 def true_fault_values(rec: Recording) -> dict[str, FloatArray]:
