@@ -1,6 +1,6 @@
 """What the controller node computes for one state, without ROS (pure core).
 
-The controller node and the batch engine (`sinus_bringup.batch`) share this, so a state,
+The controller node and the batch engine (`sinus_bringup.engine`) share this, so a state,
 its setpoint and the observer's estimates give the same command in the graph and in
 process:
 

@@ -1,7 +1,7 @@
 """The scripted master console: trajectory and teleoperation chain as the master node builds
 them (pure core).
 
-The master node and the batch engine (`sinus_bringup.batch`) share these, so a scenario's
+The master node and the batch engine (`sinus_bringup.engine`) share these, so a scenario's
 trajectory gives the same setpoints in the graph and in process: the trajectory is
 sampled at the tick's stamp, ``t_ns * 1e-9`` seconds, and processed by
 `teleop.TeleopProcessor` (following, no clutch, operator present) within the default

@@ -1,6 +1,6 @@
 """The seeded slave of one run: its true (perturbed) plant and its sensors (pure core).
 
-The plant node and the batch engine (`sinus_bringup.batch`) both build the slave here, so
+The plant node and the batch engine (`sinus_bringup.engine`) both build the slave here, so
 a seed gives the same true parameters and the same sensor noise in the graph and in
 process: one `numpy.random.SeedSequence(seed)` spawns two streams, the first perturbs
 the nominal parameters (`dynamics.perturbed`), the second draws the sensor noise
