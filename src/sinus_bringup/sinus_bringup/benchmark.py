@@ -19,7 +19,6 @@ from pathlib import Path
 from sinus_bringup import scenario_files
 from sinus_bringup.bench import perf, reliability
 from sinus_bringup.bench.benchmark import ENGINE_HELP, ENGINES, benchmark_fdi, benchmark_ftc
-from sinus_bringup.bench.benchmark import ftc_batch_runs as ftc_batch_runs  # test_batch.py
 from sinus_fdi_observer.observers import OBSERVERS
 
 

@@ -18,7 +18,9 @@ import numpy.typing as npt
 import pytest
 
 import sinus_bringup.batch as command
-from sinus_bringup import benchmark, perf, scenario_files
+import sinus_bringup.benchmark as benchmark_command
+from sinus_bringup import scenario_files
+from sinus_bringup.bench import benchmark, perf
 from sinus_bringup.engine import batch, nodes
 from sinus_bringup.engine.step import Ring, StepRecord, TimedRing
 from sinus_common.joints import N_JOINTS
@@ -226,7 +228,7 @@ def _args(tmp_path: Path, **values: Any) -> argparse.Namespace:
 
 
 def test_benchmark_fdi_on_the_batch_engine_scores_every_observer(tmp_path: Path) -> None:
-    code = benchmark.main(
+    code = benchmark_command.main(
         [
             *("fdi", "--engine", "batch", "--out", str(tmp_path), "--seeds", "1"),
             *("--jobs", "1", "--scenarios", "normal", "--normal-duration", "0.06"),
@@ -300,3 +302,17 @@ def test_a_timed_ring_times_the_diagnosis_and_the_controller_of_every_step() -> 
     report = perf.measure_core(6)
     assert report["steps"] == 6
     assert report["core_step_us"] > report["observer_step_us"] > 0.0
+
+
+def test_the_fdi_benchmark_runs_the_diagnosis_scenarios_the_engine_models() -> None:
+    """The FDI matrix: every fault scenario and the normal run, not the identification
+    runs and not the master-link cases (the batch engine refuses those)."""
+    from sinus_bringup.bench.benchmark import NOT_FDI, fdi_scenarios
+
+    chosen = fdi_scenarios()
+    assert "normal" in chosen and "actuator_sensor" in chosen
+    assert not set(chosen) & set(NOT_FDI)
+    assert not [s for s in chosen if s.startswith("link_")]
+    assert len(chosen) == 16
+    for name in chosen:
+        batch.refuse_link(scenario_files.load(name))  # none is refused

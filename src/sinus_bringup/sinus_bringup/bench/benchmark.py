@@ -58,7 +58,14 @@ NOT_FDI = ("multisine", "identification_access", "steps")  # identification, ste
 
 
 def fdi_scenarios() -> list[str]:
-    return [s for s in scenario_files.available() if s not in NOT_FDI]
+    """The catalogue's diagnosis scenarios: not the identification runs, and not the
+    master-link cases (communication faults, judged by the reliability report; the batch
+    engine does not model the link, so `fdi --engine batch` stopped at link_delay)."""
+    return [
+        s
+        for s in scenario_files.available()
+        if s not in NOT_FDI and not scenario_files.load(s).link
+    ]
 
 
 def run_once(
