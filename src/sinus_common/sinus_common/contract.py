@@ -3,8 +3,7 @@
 Every node of the workspace takes its topic names and QoS from here, so the recorder, the
 player and the tests agree with the nodes by construction (DESIGN.md section 3). Plain
 data, no rclpy: the batch engine, the scoring and the analysis read it without ROS; a
-node gets a topic's rclpy `QoSProfile` from `Topic.qos` (rclpy is imported then) or from
-`sinus_common.qos`.
+node gets a topic's rclpy `QoSProfile` from `Topic.qos` (rclpy is imported then).
 """
 
 from __future__ import annotations
