@@ -17,13 +17,22 @@ CASES = {
     "unknown": (
         "p.yaml",
         "controller:\n  kp_typo: 3.0\n",
-        "node controller has no parameter kp_typo",
+        "controller.kp_typo: node controller has no parameter kp_typo",
     ),
-    "range": ("p.yaml", "diagnosis:\n  diagnostics_period_s: -1.0\n", "diagnostics_period_s"),
+    "range": (
+        "p.yaml",
+        "diagnosis:\n  diagnostics_period_s: -1.0\n",
+        "diagnosis.diagnostics_period_s: -1.0 out of range",
+    ),
     "type": (
         "p.yaml",
         "controller:\n  dither_hold_steps: abc\n",
-        "parameter dither_hold_steps of node controller: 'abc'",
+        "controller.dither_hold_steps: expected an int, got 'abc'",
+    ),
+    "rule": (  # a cross-field rule of the struct, once the overrides are merged
+        "p.yaml",
+        "plant:\n  initial_position: [0.0, 0.0]\n",
+        "plant: initial_position, encoder_noise_std and torque_noise_std need 4 values each",
     ),
 }
 
@@ -46,8 +55,7 @@ def test_a_bad_parameters_file_is_named_and_leaves_no_run(tmp_path: Path, case: 
     assert result.returncode == 2, result.stderr
     line = _one_error_line(result.stderr)
     assert expected in line
-    if case in ("yaml", "node", "managed", "value"):
-        assert str(params) in line  # checked before anything started: the file is named
+    assert str(params) in line  # checked before anything started: the file is named
     assert not out.exists()
 
 

@@ -39,25 +39,7 @@ class GraphNode(Node):
         self.published: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self._publishers_to_flush: list[Any] = []
-        self.declare_parameter(
-            "stats_dir",
-            "",
-            ParameterDescriptor(
-                description="Directory for <node>.json with the published message counts "
-                "(empty: none written). Set by the orchestration."
-            ),
-        )
-        self.declare_parameter(
-            "stop_flush_s",
-            1.5,
-            ParameterDescriptor(
-                description="At SIGINT/SIGTERM, wait at most this long in all for the "
-                "reliable subscribers to acknowledge what was published [s]. The default "
-                "keeps a stop within 2 s; the orchestration, which stops the recorder "
-                "last, gives more, so that a loaded machine loses nothing at stop.",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)],
-            ),
-        )
+        self.declare_struct(params.GraphNodeConfig)
 
     def declare(
         self,
@@ -115,28 +97,11 @@ class GraphNode(Node):
         except params.ParameterError as exc:
             raise StartupError(f"node {self.get_name()}: {exc}") from None
 
-    def declare_sender_timing(self, streams: str) -> tuple[int, int]:
-        """The two wall-time parameters of a node's sequence-number guards on `streams`
-        (safety.SequenceGuard), declared; returns (adopt_after_ns, clear_after_ns)."""
-        adopt_after_s = self.declare(
-            "intruder_adopt_after_s",
-            0.25,
-            f"A new publisher on {streams} is taken for the restarted expected one when it "
-            "starts this long after the last message of the one before and the graph names "
-            "it as the expected node [s of wall time]; any other second publisher is an "
-            "intruder.",
-            low=0.001,
-            high=60.0,
-        )
-        clear_after_s = self.declare(
-            "intruder_clear_after_s",
-            0.5,
-            "An intruder known from its messages is gone this long after its last one [s "
-            "of wall time].",
-            low=0.001,
-            high=60.0,
-        )
-        return round(float(adopt_after_s) * 1e9), round(float(clear_after_s) * 1e9)
+    def declare_sender_timing(self) -> tuple[int, int]:
+        """The two wall-time parameters of a node's sequence-number guards
+        (`params.SenderTimingConfig`), declared; returns (adopt_after_ns, clear_after_ns)."""
+        timing = self.declare_struct(params.SenderTimingConfig)
+        return timing.adopt_after_ns, timing.clear_after_ns
 
     def _given_value(self, name: str) -> Any:
         override = getattr(self, "_parameter_overrides", {}).get(name)

@@ -179,3 +179,59 @@ def replace(struct: T, **changes: Any) -> T:
     """A copy of `struct` with `changes`, checked as `from_mapping` checks."""
     merged = {**to_mapping(struct), **changes}
     return from_mapping(type(struct), merged)
+
+
+# --- the parameters every node of the graph has (sinus_common.node.GraphNode) -----------
+
+
+@dataclasses.dataclass(frozen=True)
+class GraphNodeConfig:
+    """What every GraphNode declares besides its own struct."""
+
+    stats_dir: str = param(
+        "",
+        "Directory for <node>.json with the published message counts (empty: none "
+        "written). Set by the orchestration.",
+        read_only=False,
+    )
+    stop_flush_s: float = param(
+        1.5,
+        "At SIGINT/SIGTERM, wait at most this long in all for the reliable subscribers to "
+        "acknowledge what was published [s]. The default keeps a stop within 2 s; the "
+        "orchestration, which stops the recorder last, gives more, so that a loaded machine "
+        "loses nothing at stop.",
+        low=0.0,
+        high=60.0,
+        read_only=False,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class SenderTimingConfig:
+    """The two wall-time parameters of a node's sequence-number guards
+    (`sinus_common.safety.SequenceGuard`): the plant, the bridge and the controller."""
+
+    intruder_adopt_after_s: float = param(
+        0.25,
+        "A new publisher on a guarded stream is taken for the restarted expected one when "
+        "it starts this long after the last message of the one before and the graph names "
+        "it as the expected node [s of wall time]; any other second publisher is an "
+        "intruder.",
+        low=0.001,
+        high=60.0,
+    )
+    intruder_clear_after_s: float = param(
+        0.5,
+        "An intruder known from its messages is gone this long after its last one [s of "
+        "wall time].",
+        low=0.001,
+        high=60.0,
+    )
+
+    @property
+    def adopt_after_ns(self) -> int:
+        return round(self.intruder_adopt_after_s * 1e9)
+
+    @property
+    def clear_after_ns(self) -> int:
+        return round(self.intruder_clear_after_s * 1e9)

@@ -46,7 +46,7 @@ class ControllerNode(GraphNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", **kwargs)
         self.config = cfg = self.declare_struct(ControllerConfig)
-        adopt_after_ns, clear_after_ns = self.declare_sender_timing("the setpoint streams")
+        adopt_after_ns, clear_after_ns = self.declare_sender_timing()
         self.uses_estimates = cfg.uses_estimates
         self.is_lockstep = self.lockstep()
         try:

@@ -72,9 +72,7 @@ class BridgeNode(GraphNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bridge", **kwargs)
         config = self.declare_struct(BridgeConfig)
-        adopt_after_ns, clear_after_ns = self.declare_sender_timing(
-            "/slave/servo_jf and /master/setpoint_js (an intruder's messages are not relayed)"
-        )
+        adopt_after_ns, clear_after_ns = self.declare_sender_timing()
         faults: tuple[FaultSpec, ...] = ()
         link_faults: tuple[LinkFault, ...] = ()
         if config.scenario_file:

@@ -58,7 +58,7 @@ class PlantNode(GraphNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant", **kwargs)
         config = self.declare_struct(PlantConfig)
-        adopt_after_ns, clear_after_ns = self.declare_sender_timing("the command streams")
+        adopt_after_ns, clear_after_ns = self.declare_sender_timing()
         self.config = config
         path = config.plant_file()
         try:

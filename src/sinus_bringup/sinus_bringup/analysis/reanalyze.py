@@ -63,11 +63,12 @@ from sinus_bringup.analysis.rundir import (
 from sinus_bringup.analysis.summary import error_stats_mm, tip_errors_of_bag
 from sinus_bringup.record.bag_io import BagInfo
 from sinus_common import contract
+from sinus_common import params as structs
 from sinus_common.joints import N_JOINTS
 from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
 from sinus_fdi_observer.model import default_model_path, load_model
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_fdi_observer.pipeline import MODELS, build_core, replay
+from sinus_fdi_observer.params import DiagnosisNodeConfig
+from sinus_fdi_observer.pipeline import build_core, replay
 from sinus_fdi_observer.settings import default_settings_path, diagnosis_config, read_settings
 from sinus_robot_sim.dynamics import load_plant_params
 
@@ -80,7 +81,8 @@ REQUIRED_TOPICS = (
     contract.PLANT_MEASURED_JS.name,
     contract.FAULT_TRUTH.name,
 )
-#: The diagnosis node's parameters that decide what its core computes.
+#: The diagnosis node's parameters (fields of `DiagnosisNodeConfig`) that decide what its
+#: core computes.
 DIAGNOSIS_KEYS = ("observer", "model", "model_file", "settings_file", "params_file")
 #: The published per-step streams, as (topic, JointState channel, DiagnosisStep field).
 FDI_STREAMS = (
@@ -167,18 +169,7 @@ def diagnosis_parameters(data: dict[str, Any], where: Path) -> dict[str, Any]:
     if not found:
         raise InputError(f"{where}: no 'diagnosis' (or '/**') section with ros__parameters")
     out = {k: merged[k] for k in DIAGNOSIS_KEYS if k in merged}
-    for key, value in out.items():
-        if not isinstance(value, str):
-            raise InputError(f"{where}: diagnosis.{key}: expected a string, got {value!r}")
-    if out.get("observer", "ts_rflo") not in OBSERVERS:
-        raise InputError(
-            f"{where}: diagnosis.observer: '{out['observer']}' is not one of "
-            + ", ".join(OBSERVERS)
-        )
-    if out.get("model", MODELS[0]) not in MODELS:
-        raise InputError(
-            f"{where}: diagnosis.model: '{out['model']}' is not one of " + ", ".join(MODELS)
-        )
+    _diagnosis_struct(out, str(where))  # checked as the node checks them
     return out
 
 
@@ -223,22 +214,29 @@ def resolve_setup(
     if observer is not None:
         chosen["observer"] = observer
         sources.append(f"--observer {observer}")
-    name = str(chosen.get("observer") or "ts_rflo")
-    if name not in OBSERVERS:
-        raise InputError(f"observer '{name}' is not one of {', '.join(OBSERVERS)}")
-    variant = str(chosen.get("model") or "fuzzy_arx_laguerre")
-    if variant not in MODELS:
-        raise InputError(f"model '{variant}' is not one of {', '.join(MODELS)}")
+    config = _diagnosis_struct({k: v for k, v in chosen.items() if v}, "")
     setup = DiagnosisSetup(
-        observer=name,
-        settings_file=Path(chosen.get("settings_file") or default_settings_path()),
-        model_file=Path(chosen.get("model_file") or default_model_path()),
-        model=variant,
-        params_file=Path(chosen.get("params_file") or _default_plant_file()),
+        observer=config.observer,
+        settings_file=Path(config.settings_file or default_settings_path()),
+        model_file=Path(config.model_file or default_model_path()),
+        model=config.model,
+        params_file=Path(config.params_file or _default_plant_file()),
         source="; ".join(sources) or "the diagnosis node's defaults",
     )
     diagnosis_config(setup.settings_file, setup.observer)  # validate now, naming the file
     return setup, recorded_observer
+
+
+def _diagnosis_struct(values: dict[str, Any], where: str) -> DiagnosisNodeConfig:
+    """The diagnosis node's struct of `values` (its core-shaping keys), checked as the
+    node checks them, or InputError "WHERE: diagnosis.PARAMETER: what is wrong"."""
+    try:
+        return structs.from_mapping(
+            DiagnosisNodeConfig, {k: v for k, v in values.items() if k in DIAGNOSIS_KEYS}
+        )
+    except structs.ParameterError as exc:
+        problem = str(exc).removeprefix("parameter ")
+        raise InputError(f"{where}: diagnosis.{problem}" if where else problem) from None
 
 
 def _default_plant_file() -> str:

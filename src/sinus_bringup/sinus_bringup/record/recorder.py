@@ -13,6 +13,7 @@ from pathlib import Path
 from rclpy.clock import Clock, ClockType
 
 from sinus_bringup.record.bag_io import BagWriter, message_class
+from sinus_bringup.record.params import RecorderConfig
 from sinus_common import contract
 from sinus_common.node import GraphNode, StartupError, run
 
@@ -20,14 +21,8 @@ from sinus_common.node import GraphNode, StartupError, run
 class RecorderNode(GraphNode):
     def __init__(self) -> None:
         super().__init__("recorder")
-        bag = self.declare("bag_path", "", "rosbag2 directory to create (must not exist).")
-        period = self.declare(
-            "progress_period_s",
-            0.2,
-            "Wall-time period of the progress file [s].",
-            low=0.01,
-            high=60.0,
-        )
+        config = self.declare_struct(RecorderConfig)
+        bag, period = config.bag_path, config.progress_period_s
         if not bag:
             raise StartupError("parameter bag_path: empty; say where the bag goes")
         if Path(bag).exists():

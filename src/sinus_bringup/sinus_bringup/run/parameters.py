@@ -11,9 +11,26 @@ from typing import Any
 import yaml
 
 from sinus_bringup import scenario_files
+from sinus_bringup.record.params import RecorderConfig
 from sinus_bringup.run.graph import NODE_NAMES
 from sinus_bringup.run.options import RunOptions
+from sinus_common import params as structs
 from sinus_common.yaml_errors import describe
+from sinus_fdi_observer.params import DiagnosisNodeConfig
+from sinus_ftc_controller.params import ControllerConfig
+from sinus_master_input.params import MasterConfig
+from sinus_robot_sim.params import BridgeConfig, PlantConfig
+
+#: Each node's parameter structs: its own, what every GraphNode has, and the intruder
+#: guards' timing where the node guards a stream (`use_sim_time` is rclpy's own).
+NODE_STRUCTS: dict[str, tuple[type, ...]] = {
+    "recorder": (RecorderConfig, structs.GraphNodeConfig),
+    "plant": (PlantConfig, structs.GraphNodeConfig, structs.SenderTimingConfig),
+    "bridge": (BridgeConfig, structs.GraphNodeConfig, structs.SenderTimingConfig),
+    "diagnosis": (DiagnosisNodeConfig, structs.GraphNodeConfig),
+    "controller": (ControllerConfig, structs.GraphNodeConfig, structs.SenderTimingConfig),
+    "master": (MasterConfig, structs.GraphNodeConfig),
+}
 
 
 def node_parameters(
@@ -129,9 +146,10 @@ def load_parameter_overrides(
     path: Path, managed: dict[str, dict[str, Any]]
 ) -> dict[str, dict[str, Any]]:
     """`--params FILE`: {node: {parameter: value}} (a `ros__parameters` level is allowed),
-    checked here for what can be checked before anything starts: the node names, the
-    values' kinds, and that no parameter the orchestration sets itself (`managed`) is
-    given. Whether each node has the parameter, and its range, the node checks at start.
+    checked before anything starts as the nodes check them: the node names, that no
+    parameter the orchestration sets itself (`managed`) is given, and each value against
+    the node's parameter structs (`NODE_STRUCTS`: the name, its kind, its range; the
+    cross-field rules once merged, `check_structs`).
     """
     try:
         text = path.read_text()
@@ -173,7 +191,42 @@ def _node_overrides(path: Path, node: str, values: Any, managed: dict[str, Any])
                 f"{path}: {node}.{key}: {value!r} is not a parameter value (a number, "
                 "string, bool, or a non-empty list of one kind)"
             )
+        _check_against_structs(path, node, str(key), value)
     return dict(values)
+
+
+def _check_against_structs(path: Path, node: str, key: str, value: Any) -> None:
+    """A --params value checked as the node will check it: a parameter of one of its
+    structs, of the field's kind, within the field's range."""
+    known: dict[str, tuple[Any, structs.ParamInfo]] = {"use_sim_time": (False, _SIM_TIME)}
+    for cls in NODE_STRUCTS[node]:
+        known.update({name: (default, info) for name, default, info in structs.fields(cls)})
+    if key not in known:
+        raise scenario_files.ScenarioError(
+            f"{path}: {node}.{key}: node {node} has no parameter {key} "
+            f"(its parameters: {', '.join(sorted(known))})"
+        )
+    default, info = known[key]
+    try:
+        structs.check_value(key, value, default, info)
+    except structs.ParameterError as exc:
+        raise scenario_files.ScenarioError(f"{path}: {node}.{exc}") from None
+
+
+_SIM_TIME = structs.ParamInfo("rclpy's own: the ROS clock follows /clock.")
+
+
+def check_structs(params: dict[str, dict[str, Any]], source: str) -> None:
+    """Every node's parameters built into its structs, their cross-field rules run
+    (`validate`), before anything starts; a violation is one line naming `source`."""
+    for node, classes in NODE_STRUCTS.items():
+        values = params.get(node, {})
+        for cls in classes:
+            mine = {k: v for k, v in values.items() if k in structs.names(cls)}
+            try:
+                structs.from_mapping(cls, mine, source=f"{source}: {node}")
+            except structs.ParameterError as exc:
+                raise scenario_files.ScenarioError(str(exc)) from None
 
 
 def run_parameters(
@@ -186,6 +239,7 @@ def run_parameters(
         overrides = load_parameter_overrides(opts.params_file, params)
         for node, values in overrides.items():
             params[node].update(values)
+    check_structs(params, str(opts.params_file or "the run's parameters"))
     check_config_files(params)
     return params
 
