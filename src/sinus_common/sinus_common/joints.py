@@ -42,12 +42,18 @@ class ConfigError(ValueError):
         super().__init__(f"{self.source}: {key}: {problem}")
 
 
-def _frozen_vector(values: npt.ArrayLike, name: str) -> FloatArray:
+def checked_joint_vector(values: npt.ArrayLike, name: str) -> FloatArray:
+    """A finite (4,) float copy of ``values``, or a ValueError naming ``name``."""
     vector = np.array(values, dtype=np.float64)
     if vector.shape != (N_JOINTS,):
         raise ValueError(f"{name} must have shape ({N_JOINTS},), got {vector.shape}")
     if not np.all(np.isfinite(vector)):
         raise ValueError(f"{name} must be finite, got {vector.tolist()}")
+    return vector
+
+
+def _frozen_vector(values: npt.ArrayLike, name: str) -> FloatArray:
+    vector = checked_joint_vector(values, name)
     vector.flags.writeable = False
     return vector
 

@@ -31,8 +31,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from sinus_common.joints import JOINT_NAMES, N_JOINTS
-from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER, checked_joint_vector
+from sinus_common.joints import JOINT_NAMES, N_JOINTS, checked_joint_vector
+from sinus_master_input.trajectories import JOINT_LOWER, JOINT_UPPER
 
 FloatArray = npt.NDArray[np.float64]
 #: A per-joint vector as accepted from callers (stored in the config as a tuple).

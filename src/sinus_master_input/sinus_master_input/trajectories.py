@@ -22,7 +22,13 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from sinus_common.joints import DEFAULT_LOWER, DEFAULT_UPPER, JOINT_NAMES, N_JOINTS
+from sinus_common.joints import (
+    DEFAULT_LOWER,
+    DEFAULT_UPPER,
+    JOINT_NAMES,
+    N_JOINTS,
+    checked_joint_vector,
+)
 
 FloatArray = npt.NDArray[np.float64]
 Sample = tuple[FloatArray, FloatArray, FloatArray]
@@ -58,16 +64,6 @@ class Trajectory(Protocol):
     def sample(self, t: float) -> Sample:
         """``(q, qd, qdd)`` at time ``t`` [s], each shape (4,)."""
         ...
-
-
-def checked_joint_vector(value: Sequence[float] | FloatArray, name: str) -> FloatArray:
-    """A finite (4,) float copy of ``value``, or a ValueError naming ``name``."""
-    arr = np.array(value, dtype=np.float64)
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f"{name} must have shape ({N_JOINTS},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
 
 
 def _check_time(t: float) -> float:

@@ -66,7 +66,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from sinus_common.joints import N_JOINTS
+from sinus_common.joints import N_JOINTS, checked_joint_vector
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -86,15 +86,6 @@ _BETA_DISTAL_MAX = 2.0 * math.asin(LINK_PITCH / (2.0 * DESIGN_MIN_RADIUS))
 C_DISTAL = _BETA_DISTAL_MAX * N_MODULE_JOINTS / MAX_BENDING - 1.0
 C_PROXIMAL = C_DISTAL * N_DISTAL / N_PROXIMAL
 _SHARE = np.concatenate([np.full(N_PROXIMAL, -C_PROXIMAL), np.full(N_DISTAL, C_DISTAL)])
-
-
-def _check_joint_vector(q: npt.ArrayLike) -> FloatArray:
-    vector = np.asarray(q, dtype=np.float64)
-    if vector.shape != (N_JOINTS,):
-        raise ValueError(f"joint vector q must have shape ({N_JOINTS},), got {vector.shape}")
-    if not np.all(np.isfinite(vector)):
-        raise ValueError(f"joint vector q must be finite, got {vector.tolist()}")
-    return vector
 
 
 def clamp_bending(theta: float) -> float:
@@ -139,7 +130,7 @@ def dh_table(q: npt.ArrayLike) -> FloatArray:
     Shape (17, 4). Row 1 carries the rotation (alpha_0 = phi) and translation
     (a_0 = d + l) of the slave, as Table 2's first rows do (module docstring).
     """
-    qv = _check_joint_vector(q)
+    qv = checked_joint_vector(q, "joint vector q")
     table = np.zeros((N_MODULE_JOINTS, 4))
     table[:, 1] = LINK_PITCH
     table[:, 2] = link_bending_angles(float(qv[2]))
