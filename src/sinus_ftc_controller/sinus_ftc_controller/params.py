@@ -16,19 +16,12 @@ from dataclasses import dataclass
 
 from sinus_common.joints import N_JOINTS
 from sinus_common.params import param
+from sinus_ftc_controller import oflc
 from sinus_ftc_controller.controller_core import (
     CONTROLLERS,
     DEFAULT_DITHER_HOLD_STEPS,
     FUZZY_INPUTS,
     OBSERVER_BASED,
-)
-from sinus_ftc_controller.oflc import (
-    DEFAULT_CHANGE_FULL_SCALE,
-    DEFAULT_ERROR_FULL_SCALE,
-    DEFAULT_INTEGRAL_LIMIT,
-    DEFAULT_KD,
-    DEFAULT_KI,
-    DEFAULT_KP,
 )
 
 #: The master console's velocity limit per joint [m/s, rad/s x3], the default of its
@@ -42,11 +35,13 @@ class ControllerConfig:
     """Every parameter of the controller node (the ROS names), defaults as the node's."""
 
     controller: str = param("flc", f"Control law: one of {CONTROLLERS}.")
-    kp: tuple[float, ...] = param((DEFAULT_KP,) * N_JOINTS, "Proportional gain per joint [1/s^2].")
-    kd: tuple[float, ...] = param((DEFAULT_KD,) * N_JOINTS, "Derivative gain per joint [1/s].")
-    ki: tuple[float, ...] = param((DEFAULT_KI,) * N_JOINTS, "Integral gain per joint [1/s^3].")
+    kp: tuple[float, ...] = param(
+        (oflc.DEFAULT_KP,) * N_JOINTS, "Proportional gain per joint [1/s^2]."
+    )
+    kd: tuple[float, ...] = param((oflc.DEFAULT_KD,) * N_JOINTS, "Derivative gain per joint [1/s].")
+    ki: tuple[float, ...] = param((oflc.DEFAULT_KI,) * N_JOINTS, "Integral gain per joint [1/s^3].")
     integral_limit: tuple[float, ...] = param(
-        DEFAULT_INTEGRAL_LIMIT,
+        oflc.DEFAULT_INTEGRAL_LIMIT,
         "Anti-windup bound of the error integral per joint [m*s, rad*s, rad*s, rad*s].",
     )
     estimate_timeout_s: float = param(
@@ -69,12 +64,12 @@ class ControllerConfig:
         "symmetric", f"adaptive: Table 4's input convention, one of {tuple(FUZZY_INPUTS)}."
     )
     fuzzy_error_full_scale: tuple[float, ...] = param(
-        DEFAULT_ERROR_FULL_SCALE,
+        oflc.DEFAULT_ERROR_FULL_SCALE,
         "adaptive: tracking error at the edge of Table 4's error universe (0.1) per "
         "joint [m, rad, rad, rad].",
     )
     fuzzy_change_full_scale: tuple[float, ...] = param(
-        DEFAULT_CHANGE_FULL_SCALE,
+        oflc.DEFAULT_CHANGE_FULL_SCALE,
         "adaptive: error rate at the edge of Table 4's change universe (2) per joint "
         "[m/s, rad/s, rad/s, rad/s].",
     )
