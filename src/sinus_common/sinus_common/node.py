@@ -59,18 +59,12 @@ class GraphNode(Node):
             ),
         )
 
-    def declare(
-        self,
-        name: str,
-        default: Any,
-        description: str,
-        *,
-        low: float | None = None,
-        high: float | None = None,
-        read_only: bool = True,
-    ) -> Any:
-        """Declare a parameter with a descriptor (and range) and return its value."""
-        descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    def declare(self, name: str, default: Any, description: str, **limits: Any) -> Any:
+        """Declare a parameter with a descriptor (and range) and return its value; `limits`
+        are `low`, `high` and `read_only`, as for `sinus_common.params.param`."""
+        info = params.ParamInfo(description, **limits)
+        low, high = info.low, info.high
+        descriptor = ParameterDescriptor(description=description, read_only=info.read_only)
         if low is not None and high is not None:
             if isinstance(default, bool) or not isinstance(default, int | float):
                 raise TypeError(f"parameter {name}: a range needs a number")
