@@ -364,13 +364,10 @@ class MomentumObserver:
         self.v_prev = np.asarray(v0, float).copy()
 
     def step(
-        self,
-        y: FloatArray,
-        v: FloatArray,
-        u: FloatArray,
-        torque_z: FloatArray,
-        torque_raw_z: FloatArray | None = None,
+        self, y: FloatArray, v: FloatArray, u: FloatArray, *_ts_inputs: FloatArray | None
     ) -> ObserverOutput:
+        """`ModelObserver.step` for the momentum balance: the T-S inputs (torque_z,
+        torque_raw_z) are taken and not used."""
         # The balance over the step k-1 -> k uses the state at k-1 and the torque u(k-1).
         inertia_prev, velocity_prev, gravity_prev, fc_prev = _terms(
             self.q_prev, self.v_prev, self.params
