@@ -51,10 +51,12 @@ def build_diagnosis_core(
 def input_gates(config: DiagnosisNodeConfig, nominal: PlantParams) -> dict[str, InputGate]:
     """The node's input gates by topic: /slave/measured_js (MEASURED_CHANNELS) and
     /slave/servo_jf (COMMAND_CHANNELS), within the slave's physical range
-    (`ranges.input_range` of `nominal`) and clock_tolerance_s of the node's clock."""
+    (`ranges.input_range` of `nominal`) and input_clock_tolerance_s of the node's clock."""
     physical = input_range(nominal)
     return {
-        topic: InputGate(topic, channels, physical, clock_tolerance_ns=config.clock_tolerance_ns)
+        topic: InputGate(
+            topic, channels, physical, clock_tolerance_ns=config.input_clock_tolerance_ns
+        )
         for topic, channels in (
             (contract.MEASURED_JS.name, MEASURED_CHANNELS),
             (contract.SERVO_JF.name, COMMAND_CHANNELS),

@@ -36,7 +36,7 @@ class DiagnosisNodeConfig:
         low=0.001,
         high=60.0,
     )
-    clock_tolerance_s: float = param(
+    input_clock_tolerance_s: float = param(
         0.5,
         "Drop a message stamped further than this from the node's clock [s]; in "
         "lock-step only a stamp ahead of /clock is checked (see clock_reference).",
@@ -76,9 +76,9 @@ class DiagnosisNodeConfig:
         return round(1e9 * self.diagnostics_period_s)
 
     @property
-    def clock_tolerance_ns(self) -> int:
-        """clock_tolerance_s in integer ns (the input gates' clock check)."""
-        return round(self.clock_tolerance_s * 1e9)
+    def input_clock_tolerance_ns(self) -> int:
+        """input_clock_tolerance_s in integer ns (the input gates' clock check)."""
+        return round(self.input_clock_tolerance_s * 1e9)
 
     @property
     def duration_ns(self) -> int:

@@ -35,7 +35,7 @@ def test_empty_file_parameters_are_the_installed_files() -> None:
 
 
 def test_the_gates_hold_the_physical_range_and_the_clock_tolerance() -> None:
-    config = DiagnosisNodeConfig(clock_tolerance_s=0.25)
+    config = DiagnosisNodeConfig(input_clock_tolerance_s=0.25)
     nominal = nominal_plant(config)
     gates = input_gates(config, nominal)
     assert list(gates) == [contract.MEASURED_JS.name, contract.SERVO_JF.name]

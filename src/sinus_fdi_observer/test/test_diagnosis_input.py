@@ -250,7 +250,7 @@ def test_stamps_out_of_order_are_dropped(rclpy_context: Any, reference: Captured
 
 
 def test_lockstep_drops_a_stamp_ahead_of_the_clock_but_not_one_behind(rclpy_context: Any) -> None:
-    run = Captured(rclpy_context, clock_tolerance_s=0.5)
+    run = Captured(rclpy_context, input_clock_tolerance_s=0.5)
     run.step(0)
     run.clock(stamp(1))
     ahead = measurement(1)
@@ -280,7 +280,7 @@ def test_lockstep_checks_no_clock_before_the_first_clock_message(rclpy_context: 
 
 
 def test_real_time_drops_stale_and_future_stamps(rclpy_context: Any) -> None:
-    run = Captured(rclpy_context, use_sim_time=False, clock_tolerance_s=0.5)
+    run = Captured(rclpy_context, use_sim_time=False, input_clock_tolerance_s=0.5)
     now = run.node.get_clock().now().nanoseconds
     stale = joint_state(now - 2_000_000_000, Q, V, TAU)
     future = joint_state(now + 2_000_000_000, Q, V, TAU)

@@ -161,7 +161,7 @@ def test_the_step_arrays_go_out_each_period_of_message_time_and_on_change() -> N
 def test_the_period_is_the_parameter_in_ns() -> None:
     assert DiagnosisNodeConfig().diagnostics_period_ns == 100_000_000
     assert DiagnosisNodeConfig(duration_s=2.5).duration_ns == 2_500_000_000
-    assert DiagnosisNodeConfig(clock_tolerance_s=0.25).clock_tolerance_ns == 250_000_000
+    assert DiagnosisNodeConfig(input_clock_tolerance_s=0.25).input_clock_tolerance_ns == 250_000_000
 
 
 # --- STALE -------------------------------------------------------------------------------
@@ -207,7 +207,7 @@ def test_the_node_parameters_and_their_checks() -> None:
         "settings_file",
         "params_file",
         "diagnostics_period_s",
-        "clock_tolerance_s",
+        "input_clock_tolerance_s",
         "stale_after_s",
         "lockstep_stale_after_s",
         "duration_s",

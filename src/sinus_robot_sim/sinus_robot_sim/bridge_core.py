@@ -81,7 +81,7 @@ class BridgeCore:
         self.relay: LockstepRelay[Any] | None = LockstepRelay(self.link) if lockstep else None
         self.in_flight: DelayQueue[Any] = DelayQueue()
         self.truth_period_ns = round(NS_PER_S * config.truth_period_s)
-        self.input_status_period_ns = round(NS_PER_S * config.input_status_period_s)
+        self.input_status_period_ns = round(NS_PER_S * config.diagnostics_period_s)
         self.last_truth: tuple[tuple[tuple[int, ...], ...], tuple[int, ...]] | None = None
         self.last_truth_ns: int | None = None
         self.message_ns: int | None = None  # the newest accepted stamp (message time)
@@ -182,7 +182,7 @@ class BridgeCore:
 
     def input_status(self, t_ns: int | None, clock_ns: int) -> InputStatus | None:
         """`bridge: input` on its first evaluation, when its level changes and every
-        input_status_period_s of message time; t_ns None (after a rejection): stamped
+        diagnostics_period_s of message time; t_ns None (after a rejection): stamped
         with the newest accepted stamp, else the node's clock `clock_ns`."""
         level, message, values = status_of_gates(self.gates.values())
         if t_ns is None:

@@ -23,7 +23,7 @@ Every subscription has an input gate (`sinus_common.gates.InputGate`; physical r
 from the plant parameter file's joint limits and torque limits): a bad message is
 dropped, counted in `dropped` by topic and never relayed, and the status `bridge: input`
 on /diagnostics says so (at the first message, when its level changes, and every
-`input_status_period_s` of message time; in lock-step the periodic status is published
+`diagnostics_period_s` of message time; in lock-step the periodic status is published
 only from the command callback, when the bridge has seen everything of that stamp, so
 its counts repeat). A second publisher's commands or setpoints are not relayed, nor,
 while it publishes, the expected one's.

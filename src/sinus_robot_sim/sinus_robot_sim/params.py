@@ -152,7 +152,7 @@ class BridgeConfig:
         low=0.001,
         high=1e9,
     )
-    input_status_period_s: float = param(
+    diagnostics_period_s: float = param(
         1.0,
         "Publish the `bridge: input` status at least every this much message "
         "time [s] (and at once when its level changes).",

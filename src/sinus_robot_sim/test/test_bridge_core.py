@@ -188,7 +188,7 @@ def test_the_link_truth_comes_with_link_faults() -> None:
 
 
 def test_the_input_status_on_its_first_evaluation_a_change_and_its_period() -> None:
-    bridge = core(input_status_period_s=0.01)
+    bridge = core(diagnostics_period_s=0.01)
     bridge.accept(COMMANDS, joints(0, effort=U), 0)
     first = bridge.input_status(0, 0)
     assert first is not None and first[:3] == (0, OK, "all 1 messages accepted")

@@ -303,7 +303,7 @@ def test_a_bad_setpoint_does_not_stall_the_lockstep_relay(
 def test_input_status_repeats_every_second_of_message_time_from_the_command(
     captured_bridge: Callable[..., Any],
 ) -> None:
-    bridge = captured_bridge(input_status_period_s=0.01)
+    bridge = captured_bridge(diagnostics_period_s=0.01)
     for k in range(12):
         bridge.cycle(k)
     statuses = bridge.input_statuses()

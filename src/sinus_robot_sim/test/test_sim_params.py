@@ -76,11 +76,11 @@ def test_the_bridge_defaults_are_the_nodes() -> None:
         "truth_period_s",
         "params_file",
         "input_clock_tolerance_s",
-        "input_status_period_s",
+        "diagnostics_period_s",
         "link_timer_s",
     )
     assert (config.truth_period_s, config.input_clock_tolerance_s) == (0.1, 0.5)
-    assert (config.input_status_period_s, config.link_timer_s) == (1.0, 0.001)
+    assert (config.diagnostics_period_s, config.link_timer_s) == (1.0, 0.001)
     with pytest.raises(ParameterError, match=r"link_timer_s: 0\.5 out of range"):
         from_mapping(BridgeConfig, {"link_timer_s": 0.5})
 
