@@ -27,7 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from sinus_bringup.record import play
+from sinus_bringup.record import play, play_plan
 from sinus_bringup.record.bag_io import (
     TYPESTORE,
     BagWriter,
@@ -83,7 +83,7 @@ def recorded(bag: Path, topic: str) -> list[RawMessage]:
 
 def test_qos_from_what_the_recorder_saw_offered() -> None:
     """The recorder stores what discovery says: history unknown, depth 0."""
-    profile = play.qos_profile(
+    profile = play_plan.qos_profile(
         [
             {
                 "history": "unknown",
@@ -100,23 +100,23 @@ def test_qos_from_what_the_recorder_saw_offered() -> None:
         None,
     )
     assert profile.history == HistoryPolicy.KEEP_LAST
-    assert profile.depth == play.DEFAULT_DEPTH
+    assert profile.depth == play_plan.DEFAULT_DEPTH
     assert profile.reliability == ReliabilityPolicy.RELIABLE
     assert profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert profile.lifespan == Duration(nanoseconds=250_000_000)
 
 
 def test_qos_keeps_a_recorded_history_and_falls_back_to_the_graph() -> None:
-    profile = play.qos_profile(
+    profile = play_plan.qos_profile(
         [{"history": "keep_last", "depth": 7, "reliability": "best_effort"}], None
     )
     assert (profile.depth, profile.reliability) == (7, ReliabilityPolicy.BEST_EFFORT)
     assert profile.durability == DurabilityPolicy.VOLATILE
-    assert play.qos_profile([], contract.DIAGNOSTICS.qos) == contract.DIAGNOSTICS.qos
+    assert play_plan.qos_profile([], contract.DIAGNOSTICS.qos) == contract.DIAGNOSTICS.qos
 
 
 def test_recorded_qos_is_what_the_plan_offers(bag: Path) -> None:
-    plan = play.make_plan(play.parse_args([str(bag)]))
+    plan = play_plan.make_plan(play_plan.parse_args([str(bag)]))
     offered = {t.name: t.qos for t in plan.topics}
     assert offered[MEASURED].durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert offered[MEASURED].reliability == ReliabilityPolicy.RELIABLE
@@ -124,10 +124,10 @@ def test_recorded_qos_is_what_the_plan_offers(bag: Path) -> None:
 
 
 def test_remaps_and_ros_args_are_told_apart() -> None:
-    assert play.parse_remaps(["/a:=/b", "/c:=/d"]) == {"/a": "/b", "/c": "/d"}
-    with pytest.raises(play.PlayError, match="OLD:=NEW"):
-        play.parse_remaps(["/a=/b"])
-    ours, ros = play.split_ros_args(
+    assert play_plan.parse_remaps(["/a:=/b", "/c:=/d"]) == {"/a": "/b", "/c": "/d"}
+    with pytest.raises(play_plan.PlayError, match="OLD:=NEW"):
+        play_plan.parse_remaps(["/a=/b"])
+    ours, ros = play_plan.split_ros_args(
         ["BAG", "--remap", "/a:=/b", "--ros-args", "-p", "stats_dir:=/x", "--", "--loop"]
     )
     assert ours == ["BAG", "--remap", "/a:=/b", "--loop"]
@@ -135,18 +135,20 @@ def test_remaps_and_ros_args_are_told_apart() -> None:
 
 
 def test_plan_filters_offsets_and_remaps(bag: Path) -> None:
-    args = play.parse_args(
+    args = play_plan.parse_args(
         [str(bag), "--clock", "--start-offset", "0.5", "--remap", f"{MEASURED}:=/replayed"]
     )
-    plan = play.make_plan(args)
+    plan = play_plan.make_plan(args)
     assert [(t.name, t.out) for t in plan.topics] == [(MEASURED, "/replayed"), (COMMAND, COMMAND)]
     assert plan.start_ns == 500_000_000
     assert plan.messages[0].log_time_ns == 500_000_000
     assert len(plan.messages) == 2 * 26
     assert (plan.clock, plan.clock_hz) == (True, 0.0)
-    plan = play.make_plan(play.parse_args([str(bag), "--exclude-topics", COMMAND]))
+    plan = play_plan.make_plan(play_plan.parse_args([str(bag), "--exclude-topics", COMMAND]))
     assert [t.name for t in plan.topics] == [contract.CLOCK.name, MEASURED]  # /clock as recorded
-    plan = play.make_plan(play.parse_args([str(bag), "--topics", COMMAND, "--clock", "40"]))
+    plan = play_plan.make_plan(
+        play_plan.parse_args([str(bag), "--topics", COMMAND, "--clock", "40"])
+    )
     assert [t.name for t in plan.topics] == [COMMAND] and plan.clock_hz == 40.0
 
 
