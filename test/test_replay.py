@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,6 @@ import pytest
 import rclpy
 from conftest import SEED, finished_run
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -29,6 +27,7 @@ from sinus_bringup.analysis.fdi_score import JointEvents, events_from_diagnostic
 from sinus_bringup.record.bag_io import inspect_bag, read_messages, read_raw_messages
 from sinus_bringup.run.processes import NodeProcess, executable, isolated_domain, ros_environment
 from sinus_common import contract
+from sinus_common.testing import Listening
 
 INPUTS = [contract.MEASURED_JS.name, contract.SERVO_JF.name]
 LISTEN_QOS = QoSProfile(
@@ -50,13 +49,11 @@ def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-class Listener:
+class Listener(Listening):
     """What the diagnosis node publishes: /diagnostics and its per-step estimates."""
 
     def __init__(self, context: Any) -> None:
-        self.node = rclpy.create_node("replay_listener", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, "replay_listener")
         self.diagnostics: list[DiagnosticArray] = []
         self.estimates: list[bytes] = []
         self.node.create_subscription(
@@ -75,18 +72,6 @@ class Listener:
             self.node.count_publishers(t) > 0
             for t in (contract.DIAGNOSTICS.name, contract.FDI_STATE_ESTIMATE.name)
         )
-
-    def spin_until(self, condition: Callable[[], bool], deadline_s: float) -> bool:
-        end = time.monotonic() + deadline_s
-        while not condition():
-            if time.monotonic() >= end:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
 
 
 @pytest.fixture

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from sinus_bringup import scenario_files
 from sinus_bringup.analysis.fdi_score import fault_lines
+from sinus_bringup.analysis.summary import tip_error_text
 from sinus_bringup.run.coordinator import Run, discard_unstarted
 from sinus_bringup.run.options import (
     CONTROLLERS,
@@ -189,10 +190,9 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted; the processes were stopped", file=sys.stderr)
         discard_unstarted(run, opts.out, created)
         return 130
-    tip = summary["tip_error_mm"]
     print(
-        f"tip error [mm]: min {tip['min']:.3f}  mean {tip['mean']:.3f}  max {tip['max']:.3f}"
-        f"  rms {tip['rms']:.3f}; lost {summary['lost']}; bag {summary['bag']}"
+        f"tip error [mm]: {tip_error_text(summary['tip_error_mm'])}; lost {summary['lost']}; "
+        f"bag {summary['bag']}"
     )
     for line in fault_lines(summary):
         print(line)

@@ -21,9 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
@@ -37,7 +35,7 @@ from sinus_bringup.record.bag_io import (
 )
 from sinus_bringup.run import processes
 from sinus_common import contract
-from sinus_common.testing import joint_state_cdr
+from sinus_common.testing import Listening, joint_state_cdr
 
 STEP_NS = 20_000_000  # 50 Hz
 STEPS = 51  # 0 .. 1.0 s
@@ -201,13 +199,11 @@ LISTEN_QOS = QoSProfile(
 )
 
 
-class Listener:
+class Listener(Listening):
     """Raw subscriptions to a few topics; what came, with its monotonic arrival time."""
 
     def __init__(self, context: Any, raw_topics: dict[str, type], clock: bool = False) -> None:
-        self.node = rclpy.create_node("listener", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, "listener")
         self.got: dict[str, list[tuple[float, bytes]]] = {t: [] for t in raw_topics}
         self.clock_ns: list[int] = []
         for topic, cls in raw_topics.items():
@@ -227,21 +223,12 @@ class Listener:
     def data(self, topic: str) -> list[bytes]:
         return [cdr for _, cdr in self.got[topic]]
 
-    def spin_until(self, condition: Callable[[], bool], deadline_s: float) -> bool:
-        end = time.monotonic() + deadline_s
-        while not condition():
-            if time.monotonic() >= end:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
+Listen = Callable[..., Listener]  # the `listen` fixture
 
 
 @pytest.fixture
-def listen(rclpy_context: Any) -> Iterator[Callable[..., Listener]]:
+def listen(rclpy_context: Any) -> Iterator[Listen]:
     made: list[Listener] = []
 
     def make(raw_topics: dict[str, type], clock: bool = False) -> Listener:
@@ -289,8 +276,11 @@ class PlayerProcess:
             self.process.communicate()
 
 
+StartPlayer = Callable[..., PlayerProcess]  # the `start_player` fixture
+
+
 @pytest.fixture
-def start_player(ros_domain: int) -> Iterator[Callable[..., PlayerProcess]]:
+def start_player(ros_domain: int) -> Iterator[StartPlayer]:
     started: list[PlayerProcess] = []
 
     def start(*args: str, installed: bool = False) -> PlayerProcess:
@@ -306,7 +296,7 @@ def start_player(ros_domain: int) -> Iterator[Callable[..., PlayerProcess]]:
 
 
 def test_plays_the_recorded_bytes_in_order_at_the_rate(
-    bag: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    bag: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -333,7 +323,7 @@ def test_plays_the_recorded_bytes_in_order_at_the_rate(
 
 
 def test_clock_follows_the_bag_and_replaces_the_recorded_one(
-    bag: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    bag: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -348,7 +338,7 @@ def test_clock_follows_the_bag_and_replaces_the_recorded_one(
 
 
 def test_clock_ticks_at_its_frequency_between_messages(
-    bag: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    bag: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -367,10 +357,7 @@ def test_clock_ticks_at_its_frequency_between_messages(
 
 
 def test_start_offset_exclude_and_remap(
-    bag: Path,
-    tmp_path: Path,
-    listen: Callable[..., Listener],
-    start_player: Callable[..., PlayerProcess],
+    bag: Path, tmp_path: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -391,10 +378,7 @@ def test_start_offset_exclude_and_remap(
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
 def test_loop_until_stopped_exits_0_without_traceback(
-    bag: Path,
-    listen: Callable[..., Listener],
-    start_player: Callable[..., PlayerProcess],
-    stop: signal.Signals,
+    bag: Path, listen: Listen, start_player: StartPlayer, stop: signal.Signals
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -412,10 +396,7 @@ def test_loop_until_stopped_exits_0_without_traceback(
 
 
 def test_truncated_bag_plays_what_was_recovered(
-    bag: Path,
-    tmp_path: Path,
-    listen: Callable[..., Listener],
-    start_player: Callable[..., PlayerProcess],
+    bag: Path, tmp_path: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -450,7 +431,7 @@ def test_bad_bag_exits_2_with_one_line(tmp_path: Path, ros_domain: int) -> None:
 
 
 def test_a_subscriber_that_lags_loses_nothing(
-    tmp_path: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    tmp_path: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     """More messages than a KEEP_ALL reader holds (5000), taken at ~1 ms each: the player
     waits for acknowledgements instead of letting its history drop them."""

@@ -10,12 +10,14 @@ packages' tests share these fixtures without importing each other or `sinus_brin
 - `build_node(cls, context, **params)`: the node with `params` as parameter overrides.
 - `capture(node, **sinks)`: replace the node's publish functions by list appends.
 - `joint_state_cdr(...)`: a JointState's CDR as rosbags serialises it (no trailing pad).
+- `Listening`: a node of the test's own and its executor, spun until a condition holds.
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterator, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -59,6 +61,33 @@ def capture(node: Any, **sinks: list[Any]) -> None:
         if not hasattr(node, attr):
             raise AttributeError(f"{type(node).__name__} has no publisher {attr}")
         setattr(node, attr, sink.append)
+
+
+class Listening:
+    """A node of the test's own (`name`, in `context`) with an executor that spins it;
+    subclasses subscribe on `self.node`."""
+
+    def __init__(self, context: Any, name: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = rclpy.create_node(name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition: Callable[[], bool], deadline_s: float) -> bool:
+        """Spin (20 ms at a time) until `condition()` holds: True, or False once
+        `deadline_s` of monotonic time has passed."""
+        end = time.monotonic() + deadline_s
+        while not condition():
+            if time.monotonic() >= end:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
 
 
 @functools.cache

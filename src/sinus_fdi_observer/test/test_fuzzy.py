@@ -24,7 +24,6 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-import skfuzzy
 from skfuzzy import control as ctrl
 
 from sinus_fdi_observer.fuzzy import (
@@ -38,8 +37,8 @@ from sinus_fdi_observer.fuzzy import (
     table3_system,
     table4_system,
 )
+from sinus_fdi_observer.fuzzy_reference import ANTECEDENT_SAMPLES, skfuzzy_system
 
-ANTECEDENT_SAMPLES = 401
 ALIGNED_TOL = 1e-9  # of the output range
 GENERIC_TOL = 5e-5  # of the output range
 
@@ -53,28 +52,7 @@ class SkfuzzyReference:
     """The same system built with skfuzzy.control."""
 
     def __init__(self, system: MamdaniSystem) -> None:
-        self.e_universe = np.linspace(
-            system.error_sets.low, system.error_sets.high, ANTECEDENT_SAMPLES
-        )
-        self.de_universe = np.linspace(
-            system.change_sets.low, system.change_sets.high, ANTECEDENT_SAMPLES
-        )
-        e = ctrl.Antecedent(self.e_universe, "e")
-        de = ctrl.Antecedent(self.de_universe, "de")
-        out = ctrl.Consequent(np.array(system.output_universe), "out", defuzzify_method="centroid")
-        for var, sets in (
-            (e, system.error_sets),
-            (de, system.change_sets),
-            (out, system.output_sets),
-        ):
-            for label, c, s in zip(sets.labels, sets.centers, sets.sigmas, strict=True):
-                var[label] = skfuzzy.gaussmf(var.universe, c, s)
-        rules = [
-            ctrl.Rule(e[le] & de[lde], out[system.rules[i][j]])
-            for i, le in enumerate(system.error_sets.labels)
-            for j, lde in enumerate(system.change_sets.labels)
-        ]
-        self.control = ctrl.ControlSystem(rules)
+        self.control, self.e_universe, self.de_universe = skfuzzy_system(system)
 
     def evaluate(self, e: np.ndarray, de: np.ndarray) -> np.ndarray:
         sim = ctrl.ControlSystemSimulation(self.control, clip_to_bounds=True)

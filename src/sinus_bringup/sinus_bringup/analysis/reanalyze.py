@@ -60,7 +60,7 @@ from sinus_bringup.analysis.rundir import (
     run_directory,
     run_identity,
 )
-from sinus_bringup.analysis.summary import error_stats_mm, tip_errors_of_bag
+from sinus_bringup.analysis.summary import error_stats_mm, tip_error_text, tip_errors_of_bag
 from sinus_bringup.record.bag_io import BagInfo
 from sinus_common import contract
 from sinus_common.joints import N_JOINTS
@@ -406,10 +406,7 @@ def print_summary(summary: dict[str, Any], out: Path) -> None:
     )
     for line in fault_lines(summary):
         print(line)
-    print(
-        f"recorded tip error [mm]: min {tip['min']:.3f}  mean {tip['mean']:.3f}  "
-        f"max {tip['max']:.3f}  rms {tip['rms']:.3f}"
-    )
+    print(f"recorded tip error [mm]: {tip_error_text(tip)}")
     comparison = summary["recorded_comparison"]
     if comparison is not None:
         known = [d for d in comparison["max_abs_difference"].values() if d is not None]

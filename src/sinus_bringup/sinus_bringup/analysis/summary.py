@@ -33,6 +33,13 @@ def error_stats_mm(errors_m: np.ndarray) -> dict[str, float]:
     }
 
 
+def tip_error_text(tip: Mapping[str, float]) -> str:
+    """A summary's tip error [mm] as the run and the reanalysis print it."""
+    return (
+        f"min {tip['min']:.3f}  mean {tip['mean']:.3f}  max {tip['max']:.3f}  rms {tip['rms']:.3f}"
+    )
+
+
 def paired(
     actual: dict[int, np.ndarray], wanted: dict[int, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -78,13 +78,12 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_bringup.reports.cells import cell
+from sinus_fdi_observer.fuzzy_reference import ANTECEDENT_SAMPLES, skfuzzy_system
 
 FloatArray = npt.NDArray[np.float64]
 
 RING_SIZE = 5
 RING_TOPIC = "/perf/ring_{index}"
-#: scikit-fuzzy's antecedent universes are sampled like test_fuzzy.py's reference.
-ANTECEDENT_SAMPLES = 401
 #: Outputs of the two fuzzy engines agree within this fraction of the output range
 #: (test_fuzzy.py's tolerance for generic inputs: the engines' centroid discretisations
 #: differ by up to ~1e-5 of the range where a clip level meets no output sample).
@@ -670,29 +669,14 @@ def measure_core(steps: int, *, seed: int = 0, rate_hz: float = 500.0) -> dict[s
 
 
 def _skfuzzy_table4(system: Any) -> Any:
-    """Table 4 built with skfuzzy.control exactly as test_fuzzy.py's reference."""
-    import skfuzzy
+    """Table 4 built with skfuzzy.control (the reference of test_fuzzy.py)."""
     from skfuzzy import control as ctrl
 
-    e = ctrl.Antecedent(
-        np.linspace(system.error_sets.low, system.error_sets.high, ANTECEDENT_SAMPLES), "e"
-    )
-    de = ctrl.Antecedent(
-        np.linspace(system.change_sets.low, system.change_sets.high, ANTECEDENT_SAMPLES), "de"
-    )
-    out = ctrl.Consequent(np.array(system.output_universe), "out", defuzzify_method="centroid")
-    for var, sets in ((e, system.error_sets), (de, system.change_sets), (out, system.output_sets)):
-        for label, c, s in zip(sets.labels, sets.centers, sets.sigmas, strict=True):
-            var[label] = skfuzzy.gaussmf(var.universe, c, s)
-    rules = [
-        ctrl.Rule(e[le] & de[lde], out[system.rules[i][j]])
-        for i, le in enumerate(system.error_sets.labels)
-        for j, lde in enumerate(system.change_sets.labels)
-    ]
+    control, e_universe, de_universe = skfuzzy_system(system)
     # skfuzzy's defaults; its cache answers repeated inputs only, and no input repeats
     # here (array inputs switch it off by themselves).
-    simulation = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules), clip_to_bounds=True)
-    return simulation, (e.universe, de.universe)
+    simulation = ctrl.ControlSystemSimulation(control, clip_to_bounds=True)
+    return simulation, (e_universe, de_universe)
 
 
 def _time_calls(call: Callable[[int], Any], count: int) -> tuple[list[Any], list[int]]:
