@@ -47,13 +47,8 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def test_every_headline_figure_is_there_and_finite(report: dict[str, Any]) -> None:
-    for key in (
-        "ring_floor_steps_per_s",
-        "lockstep_steps_per_s",
-        "lockstep_ratio",
-        "core_step_us",
-        "fuzzy_speedup_vs_skfuzzy",
-    ):
+    steps = ("ring_floor_steps_per_s", "lockstep_steps_per_s", "lockstep_ratio")
+    for key in (*steps, "core_step_us", "fuzzy_speedup_vs_skfuzzy"):
         assert finite(report[key]), key
     assert report["ring_floor_steps_per_s"] > 0
     assert report["ring"]["laps"] == 200

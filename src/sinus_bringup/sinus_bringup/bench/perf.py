@@ -492,21 +492,16 @@ def _cpu_report(run: Any) -> dict[str, dict[str, float | None]]:
 
 
 def _graph_run(
-    out: Path, *, mode: str, duration_s: float, rate_hz: float, controller: str, observer: str
+    out: Path, mode: str, duration_s: float, rate_hz: float, controller: str, observer: str
 ) -> tuple[Any, dict[str, Any]]:
+    """A quiet run of the normal scenario into `out` (emptied first): (the run, its summary)."""
     from sinus_bringup.scenario import RunOptions
 
     if out.exists():
         shutil.rmtree(out)
+    # RunOptions(scenario, controller, duration_s, out, mode, observer, ...)
     opts = RunOptions(
-        scenario="normal",
-        controller=controller,
-        observer=observer,
-        duration_s=duration_s,
-        out=out,
-        mode=mode,
-        rate_hz=rate_hz,
-        quiet=True,
+        "normal", controller, duration_s, out, mode, observer, rate_hz=rate_hz, quiet=True
     )
     run = _measured_run_class()(opts)
     summary = run.execute()
@@ -518,14 +513,7 @@ def measure_lockstep(
 ) -> dict[str, Any]:
     """The whole graph in lock-step; steps per second while stepping (see the module)."""
     load_before = _load()
-    run, summary = _graph_run(
-        out,
-        mode="lockstep",
-        duration_s=duration_s,
-        rate_hz=rate_hz,
-        controller=controller,
-        observer=observer,
-    )
+    run, summary = _graph_run(out, "lockstep", duration_s, rate_hz, controller, observer)
     final = run.steps + 1
     rate = rate_from_progress(run.progress, final)
     method = "recorder progress counts while stepping"
@@ -573,14 +561,7 @@ def measure_realtime(
     from sinus_common import contract
 
     load_before = _load()
-    run, summary = _graph_run(
-        out,
-        mode="realtime",
-        duration_s=duration_s,
-        rate_hz=rate_hz,
-        controller=controller,
-        observer=observer,
-    )
+    run, summary = _graph_run(out, "realtime", duration_s, rate_hz, controller, observer)
     period_ns = round(1e9 / rate_hz)
     receipts = read_receipts(
         out / "bag",
@@ -999,24 +980,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
 
 
-def _measure_graph(
-    args: argparse.Namespace,
-    out: Path,
-    skip: set[str],
-    report: dict[str, Any],
-    say: Callable[[str], None],
-) -> None:
+def _say(text: str) -> None:
+    print(f"[perf] {text}", file=sys.stderr, flush=True)
+
+
+def _measure_graph(args: argparse.Namespace, report: dict[str, Any]) -> None:
     """Sections 1-3 of `benchmark_perf` into `report`: the ring floor, the graph."""
+    out: Path = args.out
+    skip = set(args.skip)
     if "ring" not in skip:
         # The floor with the executor the graph's nodes spin, and with the other one.
         for kind in _executors():
-            say(f"ring of {RING_SIZE} processes, {args.ring_laps} laps, {kind} executor")
+            _say(f"ring of {RING_SIZE} processes, {args.ring_laps} laps, {kind} executor")
             ring = measure_ring(out / "runs" / f"ring_{kind}", args.ring_laps, kind)
             report.setdefault("ring", ring)
             report.setdefault("ring_by_executor", {})[kind] = ring["laps_per_s"]
         report["ring_floor_steps_per_s"] = report["ring"]["laps_per_s"]
     if "lockstep" not in skip:
-        say(f"lock-step graph, {args.lockstep_duration:g} s simulated")
+        _say(f"lock-step graph, {args.lockstep_duration:g} s simulated")
         report["lockstep"] = measure_lockstep(
             out / "runs" / "lockstep",
             args.lockstep_duration,
@@ -1028,7 +1009,7 @@ def _measure_graph(
         rate = report["lockstep_steps_per_s"]
         report["lockstep_ratio"] = rate / floor if floor and rate else None
     if "realtime" not in skip:
-        say(f"real-time graph at {args.realtime_rate:g} Hz, {args.realtime_duration:g} s")
+        _say(f"real-time graph at {args.realtime_rate:g} Hz, {args.realtime_duration:g} s")
         report["realtime"] = measure_realtime(
             out / "runs" / "realtime",
             args.realtime_duration,
@@ -1038,30 +1019,26 @@ def _measure_graph(
         )
 
 
-def _measure_cores(
-    args: argparse.Namespace,
-    out: Path,
-    skip: set[str],
-    report: dict[str, Any],
-    say: Callable[[str], None],
-) -> None:
+def _measure_cores(args: argparse.Namespace, report: dict[str, Any]) -> None:
     """Sections 4-6 of `benchmark_perf` into `report`: the cores, fuzzy, batch engine."""
+    out: Path = args.out
+    skip = set(args.skip)
     if "core" not in skip:
-        say(f"core step, {args.core_steps} steps in-process")
+        _say(f"core step, {args.core_steps} steps in-process")
         report["core"] = measure_core(args.core_steps)
         report["core_step_us"] = report["core"]["core_step_us"]
     if "fuzzy" not in skip:
-        say(f"fuzzy engine against scikit-fuzzy, {args.fuzzy_calls} calls")
+        _say(f"fuzzy engine against scikit-fuzzy, {args.fuzzy_calls} calls")
         report["fuzzy"] = measure_fuzzy(args.fuzzy_calls, args.fuzzy_calls, args.skfuzzy_calls)
         batch = report["fuzzy"].get("batch_of_4")
         report["fuzzy_speedup_vs_skfuzzy"] = batch["speedup"] if batch else None
     if "batch" not in skip:
-        say(
+        _say(
             f"batch engine, {len(BATCH_SCENARIOS) * len(BATCH_CONTROLLERS) * args.batch_seeds}"
             f" runs of {args.batch_duration:g} s on both cores"
         )
         report["batch"] = measure_batch(
-            out, args.batch_seeds, args.batch_duration, args.match_duration, say
+            out, args.batch_seeds, args.batch_duration, args.match_duration, _say
         )
         report["batch_matrix_wall_s"] = report["batch"]["batch_matrix_wall_s"]
         report["batch_matches_ros"] = bool(report["batch"]["batch_matches_ros"])
@@ -1078,7 +1055,6 @@ def benchmark_perf(args: argparse.Namespace) -> int:
         return 2
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    skip = set(args.skip)
     report: dict[str, Any] = {
         "machine": {
             "started_utc": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
@@ -1093,14 +1069,11 @@ def benchmark_perf(args: argparse.Namespace) -> int:
         "options": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
     }
 
-    def say(text: str) -> None:
-        print(f"[perf] {text}", file=sys.stderr, flush=True)
-
     from sinus_bringup.run.processes import OrchestrationError
 
     try:
-        _measure_graph(args, out, skip, report, say)
-        _measure_cores(args, out, skip, report, say)
+        _measure_graph(args, report)
+        _measure_cores(args, report)
     except OrchestrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
