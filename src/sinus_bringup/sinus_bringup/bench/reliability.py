@@ -420,6 +420,30 @@ def _bad_input_case(name: str, what: str, base: tuple[str, ...], inject: str, st
     return Case(name, what, (*base, "--inject", inject), judge_bad_input(status), reference=base)
 
 
+#: A rogue publisher on each guarded topic: (the stream the slave is moved by, that none
+#: of its messages may reach; the status that reports it; whether the slave brakes).
+_GUARDS = {
+    contract.MASTER_SETPOINT_JS.name: (
+        contract.SLAVE_SETPOINT_JS.name,
+        "controller: intruders",
+        False,
+    ),
+    contract.SERVO_JF.name: (contract.PLANT_SERVO_JF.name, "plant: commands", True),
+}
+
+
+def _rogue_case(name: str, what: str, base: tuple[str, ...], sent_on: str) -> Case:
+    """A second node publishing `what` on `sent_on` from 1 s for 1.5 s of run `base`,
+    judged by `judge_intruder` with the topic's _GUARDS."""
+    relayed_on, status, brake = _GUARDS[sent_on]
+    return Case(
+        name,
+        f"a second node publishes {what} on {sent_on} from 1 s for 1.5 s",
+        (*base, "--inject", f"rogue:{sent_on}@1.0+1.5"),
+        judge_intruder(status, brake=brake, sent_on=sent_on, relayed_on=relayed_on),
+    )
+
+
 def cases() -> list[Case]:
     normal = ("--scenario", "normal", "--controller", "flc", "--duration", "3")
     longer = ("--scenario", "normal", "--controller", "flc", "--duration", "6")
@@ -489,28 +513,8 @@ def cases() -> list[Case]:
             "bad:/fdi/state_estimate@1.0+1.0",
             "controller: input",
         ),
-        Case(
-            "rogue_setpoints",
-            "a second node publishes setpoints on /master/setpoint_js from 1 s for 1.5 s",
-            (*longer, "--inject", "rogue:/master/setpoint_js@1.0+1.5"),
-            judge_intruder(
-                "controller: intruders",
-                brake=False,
-                sent_on=contract.MASTER_SETPOINT_JS.name,
-                relayed_on=contract.SLAVE_SETPOINT_JS.name,
-            ),
-        ),
-        Case(
-            "rogue_commands",
-            "a second node publishes torque commands on /slave/servo_jf from 1 s for 1.5 s",
-            (*longer, "--inject", "rogue:/slave/servo_jf@1.0+1.5"),
-            judge_intruder(
-                "plant: commands",
-                brake=True,
-                sent_on=contract.SERVO_JF.name,
-                relayed_on=contract.PLANT_SERVO_JF.name,
-            ),
-        ),
+        _rogue_case("rogue_setpoints", "setpoints", longer, contract.MASTER_SETPOINT_JS.name),
+        _rogue_case("rogue_commands", "torque commands", longer, contract.SERVO_JF.name),
         *(
             Case(
                 f"link_{kind}",
