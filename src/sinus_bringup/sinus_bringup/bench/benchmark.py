@@ -28,6 +28,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -42,7 +43,7 @@ from sinus_bringup.analysis.fdi_score import (
 )
 from sinus_bringup.analysis.summary import tip_errors_of_bag
 from sinus_bringup.engine import batch
-from sinus_bringup.reports.cells import cell
+from sinus_bringup.reports.cells import cell, table_head, table_row
 from sinus_fdi_observer.model import load_model
 from sinus_fdi_observer.pipeline import build_core, replay
 from sinus_fdi_observer.settings import default_settings_path
@@ -215,10 +216,18 @@ def markdown(report: dict[str, Any]) -> str:
         f"{report['runs_reused']} runs reused from an earlier invocation, the others took "
         f"{report['wall_time_s']:.0f} s of wall time.",
         "",
-        "| observer | faults | detected | identified correctly | delay median / max [ms] "
-        "| abrupt delay median / max [ms] | identification delay median / max [ms] "
-        "| false alarms (normal runs) | false alarms (all runs) | fault estimate NRMSE |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        *table_head(
+            "observer",
+            "faults",
+            "detected",
+            "identified correctly",
+            "delay median / max [ms]",
+            "abrupt delay median / max [ms]",
+            "identification delay median / max [ms]",
+            "false alarms (normal runs)",
+            "false alarms (all runs)",
+            "fault estimate NRMSE",
+        ),
     ]
     for name, o in report["observers"].items():
         d, a, i = (
@@ -235,14 +244,13 @@ def markdown(report: dict[str, Any]) -> str:
         )
     lines += ["", "Per fault kind (detected / identified correctly / injected):", ""]
     kinds = sorted({k for o in report["observers"].values() for k in o["by_kind"]})
-    lines.append("| kind | " + " | ".join(report["observers"]) + " |")
-    lines.append("|---|" + "---|" * len(report["observers"]))
+    lines += table_head("kind", *report["observers"])
     for kind in kinds:
         cells = []
         for o in report["observers"].values():
             k = o["by_kind"].get(kind, {"faults": 0, "detected": 0, "identified_correctly": 0})
             cells.append(f"{k['detected']} / {k['identified_correctly']} / {k['faults']}")
-        lines.append(f"| {kind} | " + " | ".join(cells) + " |")
+        lines.append(table_row(kind, *cells))
     consistency = (
         f"The in-graph observer ({report['graph_observer']}) scored from the bag's "
         f"/diagnostics equals its offline replay in {report['graph_consistent_runs']} of "
@@ -263,6 +271,34 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _batch_spec(
+    args: argparse.Namespace, scenario: str, controller: str, observer: str, seed: int, name: str
+) -> batch.RunSpec:
+    """A benchmark's batch run: the scenario's own duration (but --normal-duration for the
+    normal one), its summary in DIR/batch_runs/NAME, no arrays saved."""
+    duration = args.normal_duration if scenario == NORMAL else None
+    out = args.out / "batch_runs" / name
+    return batch.RunSpec(scenario, controller, observer, seed, duration, out=out, save_arrays=False)
+
+
+def _batch_progress(
+    tag: str, specs: list[batch.RunSpec], *, controllers: bool = False
+) -> Callable[..., None]:
+    """`run_many`'s on_done: "[TAG] batch I/N SCENARIO [CONTROLLER] seed S (T s)", the
+    controller named if `controllers` (where it varies), T from now."""
+    start = time.monotonic()
+
+    def done(i: int, spec: batch.RunSpec, _result: batch.BatchResult) -> None:
+        what = f"{spec.scenario} {spec.controller}" if controllers else spec.scenario
+        print(
+            f"[{tag}] batch {i + 1}/{len(specs)} {what} seed {spec.seed} "
+            f"({time.monotonic() - start:.0f} s)",
+            flush=True,
+        )
+
+    return done
+
+
 def _batch_scores(
     result: batch.BatchResult, observers: tuple[str, ...], in_loop: str
 ) -> dict[str, dict[str, Any]]:
@@ -276,28 +312,11 @@ def fdi_batch_runs(
     """The FDI matrix on the batch engine (`batch.run_many`, `args.jobs` processes): per
     run its summary (also in DIR/batch_runs/) and every observer's scores."""
     specs = [
-        batch.RunSpec(
-            scenario,
-            "flc",
-            args.graph_observer,
-            seed,
-            args.normal_duration if scenario == NORMAL else None,
-            out=args.out / "batch_runs" / f"{scenario}_seed{seed}",
-            save_arrays=False,
-        )
+        _batch_spec(args, scenario, "flc", args.graph_observer, seed, f"{scenario}_seed{seed}")
         for scenario, seed in matrix
     ]
-    start = time.monotonic()
-
-    def done(i: int, spec: batch.RunSpec, _result: batch.BatchResult) -> None:
-        print(
-            f"[fdi] batch {i + 1}/{len(specs)} {spec.scenario} seed {spec.seed} "
-            f"({time.monotonic() - start:.0f} s)",
-            flush=True,
-        )
-
     analyse = functools.partial(_batch_scores, observers=observers, in_loop=args.graph_observer)
-    runs = batch.run_many(specs, args.jobs, analyse=analyse, on_done=done)
+    runs = batch.run_many(specs, args.jobs, analyse=analyse, on_done=_batch_progress("fdi", specs))
     return {
         item: {"summary": r.summary, "scored": r.extra}
         for item, r in zip(matrix, runs, strict=True)
@@ -462,27 +481,13 @@ def ftc_batch_runs(
     """The FTC matrix on the batch engine (`batch.run_many`, `args.jobs` processes): per
     run the per-step tip error [m] (the summaries in DIR/batch_runs/)."""
     specs = [
-        batch.RunSpec(
-            scenario,
-            controller,
-            args.observer,
-            seed,
-            args.normal_duration if scenario == NORMAL else None,
-            out=args.out / "batch_runs" / f"{scenario}_{controller}_seed{seed}",
-            save_arrays=False,
+        _batch_spec(
+            args, scenario, controller, args.observer, seed, f"{scenario}_{controller}_seed{seed}"
         )
         for scenario, controller, seed in matrix
     ]
-    start = time.monotonic()
-
-    def done(i: int, spec: batch.RunSpec, _result: batch.BatchResult) -> None:
-        print(
-            f"[ftc] batch {i + 1}/{len(specs)} {spec.scenario} {spec.controller} seed "
-            f"{spec.seed} ({time.monotonic() - start:.0f} s)",
-            flush=True,
-        )
-
-    runs = batch.run_many(specs, args.jobs, analyse=_batch_tip_errors, on_done=done)
+    progress = _batch_progress("ftc", specs, controllers=True)
+    runs = batch.run_many(specs, args.jobs, analyse=_batch_tip_errors, on_done=progress)
     return {item: r.extra for item, r in zip(matrix, runs, strict=True)}
 
 
@@ -521,23 +526,20 @@ def ftc_rows(
 
 def ftc_markdown(report: dict[str, Any]) -> str:
     """ftc.md: the rows of the FTC report as a table."""
-    lines = [
-        "# FTC benchmark (the paper's Fig. 24)",
-        "",
+    intro = (
         f"Lock-step ({report['engine']} engine), seeds 0-{report['seeds'] - 1}, observer "
-        f"{report['observer']}; tip error over "
-        "seeds and time, mm.",
-        "",
-        "| condition | scenario | controller | min | mean | max | paper min / mean / max |",
-        "|---|---|---|---|---|---|---|",
-    ]
+        f"{report['observer']}; tip error over seeds and time, mm."
+    )
+    lines = ["# FTC benchmark (the paper's Fig. 24)", "", intro, ""]
+    lines += table_head(
+        "condition", "scenario", "controller", "min", "mean", "max", "paper min / mean / max"
+    )
     for r in report["rows"]:
         t, p = r["tip_error_mm"], r["paper_fig24_mm"]
         paper_text = "-" if p is None else f"{p['min']} / {p['mean']} / {p['max']}"
-        lines.append(
-            f"| {r['condition']} | {r['scenario']} | {r['controller']} | {t['min']:.3f} "
-            f"| {t['mean']:.3f} | {t['max']:.3f} | {paper_text} |"
-        )
+        minimum, mean, maximum = (f"{t[k]:.3f}" for k in ("min", "mean", "max"))
+        row = (r["condition"], r["scenario"], r["controller"], minimum, mean, maximum, paper_text)
+        lines.append(table_row(*row))
     return "\n".join(lines) + "\n"
 
 

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from sinus_bringup.analysis.rundir import read_streams
-from sinus_bringup.reports.cells import cell
+from sinus_bringup.reports.cells import cell, table_head, table_row
 from sinus_common import contract
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -616,8 +616,7 @@ def markdown(report: dict[str, Any]) -> str:
         f"input; {report['totals']['messages_lost']} messages lost outside a killed "
         "recorder's last chunk.",
         "",
-        "| case | what was done | survived | held | detect [s] | lost | note |",
-        "|---|---|---|---|---|---|---|",
+        *table_head("case", "what was done", "survived", "held", "detect [s]", "lost", "note"),
     ]
     for c in report["cases"]:
         note = c.get("why", "")
@@ -634,10 +633,8 @@ def markdown(report: dict[str, Any]) -> str:
         ):
             if key in c and c[key] is not None:
                 note += f" {key} {f(c[key])};"
-        lines.append(
-            f"| {c['case']} | {c['what']} | {f(c.get('survived'))} | {f(c.get('held'))} | "
-            f"{f(c.get('time_to_detect_s'))} | {f(c.get('messages_lost'))} | {note.strip()} |"
-        )
+        judged = (f(c.get(k)) for k in ("survived", "held", "time_to_detect_s", "messages_lost"))
+        lines.append(table_row(c["case"], c["what"], *judged, note.strip()))
     return "\n".join(lines) + "\n"
 
 

@@ -29,3 +29,13 @@ def cell(
                 return str(value)
         return f"{value:.{digits}{'g' if general else 'f'}}"
     return str(value)
+
+
+def table_row(*cells: object) -> str:
+    """A markdown table row of cells already written (`cell`): "| a | b |"."""
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def table_head(*columns: str) -> list[str]:
+    """A markdown table's first two lines: the column names, then the rule below them."""
+    return [table_row(*columns), "|" + "---|" * len(columns)]
