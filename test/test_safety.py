@@ -203,31 +203,43 @@ def test_after_the_intruders_left_the_slave_follows_again(
 # ------------------------------------------------------------------ crashes
 
 
+def killed_run(node: str, duration_s: str) -> Any:
+    """The fixture of a normal run `duration_s` long whose `node` is SIGKILLed at 1 s and
+    started again 0.5 s later."""
+    return run_fixture(
+        "safety",
+        f"{node}_killed",
+        *NORMAL,
+        *("--duration", duration_s),
+        *("--kill", f"{node}@1.0", "--restart-after", "0.5"),
+    )
+
+
+def _stale_then_back(
+    made: tuple[Path, dict[str, Any]], node: str, status: str
+) -> tuple[Recorded, dict[str, Any], int, int | None]:
+    """Of a `killed_run` of `node`: (its recording, its summary, the first STALE of
+    `status` after the SIGKILL, the first OK after that or None)."""
+    run, summary = made
+    rec = read_run(run / "bag")
+    stale = _first(rec, status, (STALE,), _at_ns(summary, node, "SIGKILL"))
+    assert stale is not None, f"{status} never went stale after {node} was killed"
+    return rec, summary, stale, _first(rec, status, (OK,), stale + 1)
+
+
 # A restarted node takes seconds of wall time to come up, while the loop goes on
 # (held): the run is long enough for it to take over again.
-master_killed_run = run_fixture(
-    "safety",
-    "master_killed",
-    *NORMAL,
-    "--duration",
-    "6",
-    "--kill",
-    "master@1.0",
-    "--restart-after",
-    "0.5",
-)
+master_killed_run = killed_run("master", "6")
 
 
 def test_without_setpoints_the_controller_holds_and_recovers_without_a_jump(
     master_killed_run: tuple[Path, dict[str, Any]],
 ) -> None:
-    run, summary = master_killed_run
-    rec = read_run(run / "bag")
-    kill = _at_ns(summary, "master", "SIGKILL")
+    rec, summary, stale, back = _stale_then_back(
+        master_killed_run, "master", "controller: setpoints"
+    )
     restart = _at_ns(summary, "master", "restart")
-    stale = _first(rec, "controller: setpoints", (STALE,), kill)
-    assert stale is not None and stale < restart + 1_000_000_000
-    back = _first(rec, "controller: setpoints", (OK,), stale + 1)
+    assert stale < restart + 1_000_000_000
     assert back is not None and back > restart
     assert displacement_mm(rec, stale, back) < 0.5
     # No jump on the way back to where the master went meanwhile: no joint moves faster
@@ -240,28 +252,13 @@ def test_without_setpoints_the_controller_holds_and_recovers_without_a_jump(
 
 # Braking, the plant steps slower than real time (lockstep_brake_period_s): the
 # restarted controller (seconds to come up) catches up and takes over.
-controller_killed_run = run_fixture(
-    "safety",
-    "controller_killed",
-    *NORMAL,
-    "--duration",
-    "5",
-    "--kill",
-    "controller@1.0",
-    "--restart-after",
-    "0.5",
-)
+controller_killed_run = killed_run("controller", "5")
 
 
 def test_without_commands_the_plant_brakes_and_recovers(
     controller_killed_run: tuple[Path, dict[str, Any]],
 ) -> None:
-    run, summary = controller_killed_run
-    rec = read_run(run / "bag")
-    kill = _at_ns(summary, "controller", "SIGKILL")
-    stale = _first(rec, "plant: commands", (STALE,), kill)
-    assert stale is not None
-    back = _first(rec, "plant: commands", (OK,), stale + 1)
+    rec, _, stale, back = _stale_then_back(controller_killed_run, "controller", "plant: commands")
     assert back is not None, "the plant never took commands again"
     assert displacement_mm(rec, stale + 100_000_000, back) < 0.5
     message = next(m for t, lv, m, _ in _levels(rec, "plant: commands") if t == stale)

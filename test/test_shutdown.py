@@ -47,6 +47,15 @@ def _probe(domain: int) -> Any:
     return ctx, node
 
 
+def _signal(proc: NodeProcess, signum: int) -> tuple[int | None, float]:
+    """Send the started `proc` `signum`: (its exit code, the seconds it took to exit)."""
+    assert proc.process is not None
+    sent = time.monotonic()
+    proc.process.send_signal(signum)
+    code = proc.wait(10.0)
+    return code, time.monotonic() - sent
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize(("name", "package", "exe"), NODES, ids=[n[0] for n in NODES])
 def test_a_signal_ends_the_node_cleanly_and_quickly(
@@ -70,11 +79,7 @@ def test_a_signal_ends_the_node_cleanly_and_quickly(
             0.05,
         )
         assert up and proc.poll() is None, f"{name} did not come up:\n{proc.log_tail()}"
-        assert proc.process is not None
-        sent = time.monotonic()
-        proc.process.send_signal(signum)
-        code = proc.wait(10.0)
-        took = time.monotonic() - sent
+        code, took = _signal(proc, signum)
     finally:
         proc.kill()
         probe.destroy_node()
@@ -100,12 +105,8 @@ def test_a_signal_during_start_up_ends_the_node(tmp_path: Path, domain: int) -> 
     try:
         proc.start()
         assert wait_until(lambda: proc.process is not None, 10.0, 0.01)
-        assert proc.process is not None
         assert wait_until(lambda: "diagnosis" in probe.get_node_names(), 60.0, 0.01)
-        sent = time.monotonic()
-        proc.process.send_signal(signal.SIGTERM)
-        code = proc.wait(10.0)
-        took = time.monotonic() - sent
+        code, took = _signal(proc, signal.SIGTERM)
     finally:
         proc.kill()
         probe.destroy_node()
