@@ -423,7 +423,7 @@ def _measured_run_class() -> type:
 
     Built on first use so that `ring-node` processes need not import the orchestration.
     """
-    from sinus_bringup.scenario import Run
+    from sinus_bringup.run.coordinator import Run
     from sinus_common import contract
 
     class MeasuredRun(Run):
@@ -495,7 +495,7 @@ def _graph_run(
     out: Path, mode: str, duration_s: float, rate_hz: float, controller: str, observer: str
 ) -> tuple[Any, dict[str, Any]]:
     """A quiet run of the normal scenario into `out` (emptied first): (the run, its summary)."""
-    from sinus_bringup.scenario import RunOptions
+    from sinus_bringup.run.options import RunOptions
 
     if out.exists():
         shutil.rmtree(out)
@@ -884,7 +884,8 @@ def measure_batch(
 
     from sinus_bringup.engine import batch
     from sinus_bringup.engine.compare import compare_with_bag
-    from sinus_bringup.scenario import RunOptions, run_scenario
+    from sinus_bringup.run.coordinator import run_scenario
+    from sinus_bringup.run.options import RunOptions
 
     specs = [
         batch.RunSpec(scenario=sc, controller=c, observer="ts_rflo", seed=k, duration_s=duration_s)
