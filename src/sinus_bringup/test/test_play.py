@@ -21,13 +21,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from sinus_bringup.record import play
+from sinus_bringup.record import play, play_plan
 from sinus_bringup.record.bag_io import (
     TYPESTORE,
     BagWriter,
@@ -37,7 +35,7 @@ from sinus_bringup.record.bag_io import (
 )
 from sinus_bringup.run import processes
 from sinus_common import contract
-from sinus_common.testing import joint_state_cdr
+from sinus_common.testing import Listening, joint_state_cdr
 
 STEP_NS = 20_000_000  # 50 Hz
 STEPS = 51  # 0 .. 1.0 s
@@ -83,7 +81,7 @@ def recorded(bag: Path, topic: str) -> list[RawMessage]:
 
 def test_qos_from_what_the_recorder_saw_offered() -> None:
     """The recorder stores what discovery says: history unknown, depth 0."""
-    profile = play.qos_profile(
+    profile = play_plan.qos_profile(
         [
             {
                 "history": "unknown",
@@ -100,23 +98,23 @@ def test_qos_from_what_the_recorder_saw_offered() -> None:
         None,
     )
     assert profile.history == HistoryPolicy.KEEP_LAST
-    assert profile.depth == play.DEFAULT_DEPTH
+    assert profile.depth == play_plan.DEFAULT_DEPTH
     assert profile.reliability == ReliabilityPolicy.RELIABLE
     assert profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert profile.lifespan == Duration(nanoseconds=250_000_000)
 
 
 def test_qos_keeps_a_recorded_history_and_falls_back_to_the_graph() -> None:
-    profile = play.qos_profile(
+    profile = play_plan.qos_profile(
         [{"history": "keep_last", "depth": 7, "reliability": "best_effort"}], None
     )
     assert (profile.depth, profile.reliability) == (7, ReliabilityPolicy.BEST_EFFORT)
     assert profile.durability == DurabilityPolicy.VOLATILE
-    assert play.qos_profile([], contract.DIAGNOSTICS.qos) == contract.DIAGNOSTICS.qos
+    assert play_plan.qos_profile([], contract.DIAGNOSTICS.qos) == contract.DIAGNOSTICS.qos
 
 
 def test_recorded_qos_is_what_the_plan_offers(bag: Path) -> None:
-    plan = play.make_plan(play.parse_args([str(bag)]))
+    plan = play_plan.make_plan(play_plan.parse_args([str(bag)]))
     offered = {t.name: t.qos for t in plan.topics}
     assert offered[MEASURED].durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert offered[MEASURED].reliability == ReliabilityPolicy.RELIABLE
@@ -124,10 +122,10 @@ def test_recorded_qos_is_what_the_plan_offers(bag: Path) -> None:
 
 
 def test_remaps_and_ros_args_are_told_apart() -> None:
-    assert play.parse_remaps(["/a:=/b", "/c:=/d"]) == {"/a": "/b", "/c": "/d"}
-    with pytest.raises(play.PlayError, match="OLD:=NEW"):
-        play.parse_remaps(["/a=/b"])
-    ours, ros = play.split_ros_args(
+    assert play_plan.parse_remaps(["/a:=/b", "/c:=/d"]) == {"/a": "/b", "/c": "/d"}
+    with pytest.raises(play_plan.PlayError, match="OLD:=NEW"):
+        play_plan.parse_remaps(["/a=/b"])
+    ours, ros = play_plan.split_ros_args(
         ["BAG", "--remap", "/a:=/b", "--ros-args", "-p", "stats_dir:=/x", "--", "--loop"]
     )
     assert ours == ["BAG", "--remap", "/a:=/b", "--loop"]
@@ -135,18 +133,20 @@ def test_remaps_and_ros_args_are_told_apart() -> None:
 
 
 def test_plan_filters_offsets_and_remaps(bag: Path) -> None:
-    args = play.parse_args(
+    args = play_plan.parse_args(
         [str(bag), "--clock", "--start-offset", "0.5", "--remap", f"{MEASURED}:=/replayed"]
     )
-    plan = play.make_plan(args)
+    plan = play_plan.make_plan(args)
     assert [(t.name, t.out) for t in plan.topics] == [(MEASURED, "/replayed"), (COMMAND, COMMAND)]
     assert plan.start_ns == 500_000_000
     assert plan.messages[0].log_time_ns == 500_000_000
     assert len(plan.messages) == 2 * 26
     assert (plan.clock, plan.clock_hz) == (True, 0.0)
-    plan = play.make_plan(play.parse_args([str(bag), "--exclude-topics", COMMAND]))
+    plan = play_plan.make_plan(play_plan.parse_args([str(bag), "--exclude-topics", COMMAND]))
     assert [t.name for t in plan.topics] == [contract.CLOCK.name, MEASURED]  # /clock as recorded
-    plan = play.make_plan(play.parse_args([str(bag), "--topics", COMMAND, "--clock", "40"]))
+    plan = play_plan.make_plan(
+        play_plan.parse_args([str(bag), "--topics", COMMAND, "--clock", "40"])
+    )
     assert [t.name for t in plan.topics] == [COMMAND] and plan.clock_hz == 40.0
 
 
@@ -199,13 +199,11 @@ LISTEN_QOS = QoSProfile(
 )
 
 
-class Listener:
+class Listener(Listening):
     """Raw subscriptions to a few topics; what came, with its monotonic arrival time."""
 
     def __init__(self, context: Any, raw_topics: dict[str, type], clock: bool = False) -> None:
-        self.node = rclpy.create_node("listener", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, "listener")
         self.got: dict[str, list[tuple[float, bytes]]] = {t: [] for t in raw_topics}
         self.clock_ns: list[int] = []
         for topic, cls in raw_topics.items():
@@ -225,21 +223,12 @@ class Listener:
     def data(self, topic: str) -> list[bytes]:
         return [cdr for _, cdr in self.got[topic]]
 
-    def spin_until(self, condition: Callable[[], bool], deadline_s: float) -> bool:
-        end = time.monotonic() + deadline_s
-        while not condition():
-            if time.monotonic() >= end:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
+Listen = Callable[..., Listener]  # the `listen` fixture
 
 
 @pytest.fixture
-def listen(rclpy_context: Any) -> Iterator[Callable[..., Listener]]:
+def listen(rclpy_context: Any) -> Iterator[Listen]:
     made: list[Listener] = []
 
     def make(raw_topics: dict[str, type], clock: bool = False) -> Listener:
@@ -287,8 +276,11 @@ class PlayerProcess:
             self.process.communicate()
 
 
+StartPlayer = Callable[..., PlayerProcess]  # the `start_player` fixture
+
+
 @pytest.fixture
-def start_player(ros_domain: int) -> Iterator[Callable[..., PlayerProcess]]:
+def start_player(ros_domain: int) -> Iterator[StartPlayer]:
     started: list[PlayerProcess] = []
 
     def start(*args: str, installed: bool = False) -> PlayerProcess:
@@ -304,7 +296,7 @@ def start_player(ros_domain: int) -> Iterator[Callable[..., PlayerProcess]]:
 
 
 def test_plays_the_recorded_bytes_in_order_at_the_rate(
-    bag: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    bag: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -331,7 +323,7 @@ def test_plays_the_recorded_bytes_in_order_at_the_rate(
 
 
 def test_clock_follows_the_bag_and_replaces_the_recorded_one(
-    bag: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    bag: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -346,7 +338,7 @@ def test_clock_follows_the_bag_and_replaces_the_recorded_one(
 
 
 def test_clock_ticks_at_its_frequency_between_messages(
-    bag: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    bag: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -365,10 +357,7 @@ def test_clock_ticks_at_its_frequency_between_messages(
 
 
 def test_start_offset_exclude_and_remap(
-    bag: Path,
-    tmp_path: Path,
-    listen: Callable[..., Listener],
-    start_player: Callable[..., PlayerProcess],
+    bag: Path, tmp_path: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -389,10 +378,7 @@ def test_start_offset_exclude_and_remap(
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
 def test_loop_until_stopped_exits_0_without_traceback(
-    bag: Path,
-    listen: Callable[..., Listener],
-    start_player: Callable[..., PlayerProcess],
-    stop: signal.Signals,
+    bag: Path, listen: Listen, start_player: StartPlayer, stop: signal.Signals
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -410,10 +396,7 @@ def test_loop_until_stopped_exits_0_without_traceback(
 
 
 def test_truncated_bag_plays_what_was_recovered(
-    bag: Path,
-    tmp_path: Path,
-    listen: Callable[..., Listener],
-    start_player: Callable[..., PlayerProcess],
+    bag: Path, tmp_path: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     from sensor_msgs.msg import JointState
 
@@ -448,7 +431,7 @@ def test_bad_bag_exits_2_with_one_line(tmp_path: Path, ros_domain: int) -> None:
 
 
 def test_a_subscriber_that_lags_loses_nothing(
-    tmp_path: Path, listen: Callable[..., Listener], start_player: Callable[..., PlayerProcess]
+    tmp_path: Path, listen: Listen, start_player: StartPlayer
 ) -> None:
     """More messages than a KEEP_ALL reader holds (5000), taken at ~1 ms each: the player
     waits for acknowledgements instead of letting its history drop them."""
