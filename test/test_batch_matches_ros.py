@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-from conftest import SEED, finished_run
+from scenario_runs import SEED, finished_run
 
 from sinus_bringup.engine import batch
 from sinus_bringup.engine.compare import compare_with_bag

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from conftest import run_scenario
+from scenario_runs import run_scenario
 
 CASES = {
     # name: (file name, text, what the one line must say)

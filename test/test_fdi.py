@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SEED, run_fixture, run_scenario
+from scenario_runs import SEED, run_fixture, run_scenario
 
 from sinus_bringup.analysis.fdi_score import events_from_steps, load_recording
 from sinus_bringup.analysis.rundir import header_stamp as stamp

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SEED, run_fixture, run_scenario
+from scenario_runs import SEED, run_fixture, run_scenario
 
 from sinus_bringup.analysis.rundir import header_stamp as stamp
 from sinus_bringup.analysis.summary import paired

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import SEED, run_fixture
+from scenario_runs import SEED, run_fixture
 
 from sinus_bringup.analysis.rundir import header_stamp as stamp
 from sinus_bringup.record.bag_io import BagWriter, read_messages, read_raw_messages

@@ -18,9 +18,9 @@ from typing import Any
 
 import pytest
 import rclpy
-from conftest import SEED, finished_run
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from scenario_runs import SEED, finished_run
 from sensor_msgs.msg import JointState
 
 from sinus_bringup.analysis.fdi_score import JointEvents, events_from_diagnostics

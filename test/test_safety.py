@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from conftest import SEED, finished_run, run_fixture
+from scenario_runs import SEED, finished_run, run_fixture
 
 from sinus_bringup.bench.reliability import (
     ERROR,

@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from conftest import LOCKSTEP_SECONDS, finished_run, run_scenario
 from mcap_ros2.reader import read_ros2_messages
+from scenario_runs import LOCKSTEP_SECONDS, finished_run, run_scenario
 
 from sinus_bringup.record.bag_io import read_messages, read_raw
 from sinus_common import contract
