@@ -63,8 +63,8 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_common.joints import JOINT_NAMES, N_JOINTS, ConfigError
-from sinus_robot_sim.scenario_yaml import NS_PER_S as NS_PER_S  # the batch engine's
 from sinus_robot_sim.scenario_yaml import (
+    NS_PER_S,
     entries,
     number,
     optional_float,

@@ -42,10 +42,11 @@ from sinus_bringup.analysis.summary import error_stats_mm, paired, tip_errors
 from sinus_bringup.engine.nodes import build_ring, node_parameters
 from sinus_bringup.engine.step import Ring, StepRecord
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
+from sinus_common.reading import NS_PER_S
 from sinus_fdi_observer.diagnosis import DiagnosisStep
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_ftc_controller.controller_core import CONTROLLERS
-from sinus_robot_sim.faults import NS_PER_S, FaultInjector
+from sinus_robot_sim.faults import FaultInjector
 from sinus_robot_sim.kinematics import tip_poses
 
 FloatArray = npt.NDArray[np.float64]

@@ -16,7 +16,7 @@ import numpy as np
 from sinus_bringup.analysis.fdi_score import JointEvents, load_recording
 from sinus_bringup.engine.batch import BatchResult
 from sinus_common.joints import JOINT_NAMES
-from sinus_robot_sim.faults import NS_PER_S
+from sinus_common.reading import NS_PER_S
 
 
 def _stamp(msg: Any) -> int:

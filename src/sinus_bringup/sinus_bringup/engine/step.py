@@ -35,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_common.joints import N_JOINTS
+from sinus_common.reading import NS_PER_S
 from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
 from sinus_fdi_observer.pipeline import Measurement, StepPairer
 from sinus_ftc_controller.controller_core import ControllerCore
@@ -42,7 +43,7 @@ from sinus_master_input.console import script_position
 from sinus_master_input.teleop import TeleopOutput, TeleopProcessor
 from sinus_master_input.trajectories import Trajectory
 from sinus_robot_sim.dynamics import SlavePlant
-from sinus_robot_sim.faults import NS_PER_S, FaultInjector
+from sinus_robot_sim.faults import FaultInjector
 from sinus_robot_sim.plant_noise import SensorNoise
 
 FloatArray = npt.NDArray[np.float64]
