@@ -175,12 +175,6 @@ def to_mapping(struct: Any) -> dict[str, Any]:
     return out
 
 
-def replace(struct: T, **changes: Any) -> T:
-    """A copy of `struct` with `changes`, checked as `from_mapping` checks."""
-    merged = {**to_mapping(struct), **changes}
-    return from_mapping(type(struct), merged)
-
-
 # --- the parameters every node of the graph has (sinus_common.node.GraphNode) -----------
 
 
