@@ -44,7 +44,29 @@ def rclpy_context(ros_domain: int) -> Iterator[Any]:
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
+    destroy_nodes_of(ctx)
     ctx.try_shutdown()
+
+
+def destroy_nodes_of(context: Any) -> int:
+    """Destroy every live node of `context`; how many there were.
+
+    Tests leave their nodes to the garbage collector, and a node whose harness holds
+    it in a reference cycle is freed by the cyclic collector at some later, arbitrary
+    point: after its context was shut down, inside another test. Destroying a DDS
+    participant's node then is what the middleware is not made for (one CI run hung
+    there), so every node goes before its context does.
+    """
+    import contextlib
+    import gc
+
+    from rclpy.node import Node
+
+    nodes = [o for o in gc.get_objects() if isinstance(o, Node) and o.context is context]
+    for node in nodes:
+        with contextlib.suppress(Exception):  # destroyed by the test itself already
+            node.destroy_node()
+    return len(nodes)
 
 
 def build_node(cls: type, context: Any, **params: Any) -> Any:
