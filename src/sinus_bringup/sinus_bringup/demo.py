@@ -20,7 +20,7 @@ from sinus_bringup.analysis.reanalyze import error_line
 from sinus_bringup.record.bag_io import BagError
 from sinus_bringup.reports.report import build_report
 from sinus_bringup.run.coordinator import run_scenario
-from sinus_bringup.run.options import RunOptions
+from sinus_bringup.run.options import RunOptions, add_layout_argument
 from sinus_bringup.run.processes import OrchestrationError
 
 
@@ -54,10 +54,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sinus_bringup.demo", description=__doc__)
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
     parser.add_argument("--out", type=Path, default=None, help="run directory")
+    add_layout_argument(parser)
     args = parser.parse_args(argv)
     workspace = Path(os.environ.get("SINUS_WS", "."))
     out = args.out or workspace / "bags" / time.strftime("demo_%Y%m%d_%H%M%S")
-    opts = RunOptions(scenario="normal", controller="flc", duration_s=args.duration, out=out)
+    opts = RunOptions(
+        scenario="normal", controller="flc", duration_s=args.duration, out=out, layout=args.layout
+    )
     try:
         summary = run_scenario(opts)
     except OrchestrationError as exc:

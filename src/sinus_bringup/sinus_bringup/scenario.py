@@ -18,6 +18,7 @@ from pathlib import Path
 
 from sinus_bringup import scenario_files
 from sinus_bringup.analysis.fdi_score import fault_lines
+from sinus_bringup.analysis.realtime import realtime_line
 from sinus_bringup.analysis.summary import tip_error_text
 from sinus_bringup.run.coordinator import Run, discard_unstarted
 from sinus_bringup.run.options import (
@@ -27,6 +28,7 @@ from sinus_bringup.run.options import (
     MODES,
     RESTARTABLE,
     RunOptions,
+    add_layout_argument,
 )
 from sinus_bringup.run.processes import OrchestrationError
 from sinus_common import contract
@@ -50,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--out", type=Path, required=True, help="run directory to create")
     parser.add_argument("--mode", default="lockstep", choices=MODES)
+    add_layout_argument(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -72,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NODE@T",
         default=None,
         help=f"SIGKILL node NODE ({', '.join(KILLABLE)}) at T s of run time "
-        "(simulated in lock-step)",
+        "(simulated in lock-step); with its process, so in --layout composed with the "
+        "nodes it shares a process with",
     )
     parser.add_argument(
         "--inject",
@@ -115,6 +119,7 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         duration_s=a.duration,
         out=a.out,
         mode=a.mode,
+        layout=a.layout,
         seed=a.seed,
         rate_hz=a.rate,
         quiet=a.quiet,
@@ -194,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
         f"tip error [mm]: {tip_error_text(summary['tip_error_mm'])}; lost {summary['lost']}; "
         f"bag {summary['bag']}"
     )
+    if "realtime" in summary:
+        print(realtime_line(summary["realtime"]))
     for line in fault_lines(summary):
         print(line)
     return 0

@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -217,34 +217,53 @@ def _request_stop(_signum: int, _frame: object) -> None:
 
 
 def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
-    """The Jazzy main(): spin until SIGINT/SIGTERM, then flush, write stats and shut down.
+    """The Jazzy main() of one node: `run_nodes` with one factory."""
+    return run_nodes([node_factory], args)
+
+
+def run_nodes(
+    node_factories: Sequence[Callable[[], GraphNode]], args: list[str] | None = None
+) -> int:
+    """Build the nodes (one process, one executor), spin until SIGINT/SIGTERM, then
+    drain, flush, write stats and shut down.
+
+    Several factories make a composed process: each node keeps its own name, parameters
+    (from the same parameter file, by node name) and topics; one thread runs all their
+    callbacks, one at a time.
 
     rclpy's own signal handler would shut the context down at once, and a publisher of a
     shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM only
-    set a flag the spin loop checks between callbacks (within 0.1 s), and every publisher
-    first waits (up to 1.5 s in all) until its reliable subscribers (the recorder among
-    them) acknowledged what it sent: a node exits within 2 s of the signal.
+    set a flag the spin loop checks between callbacks (within 0.1 s). Then the executor
+    runs what it still holds (`drain`: the events executor would otherwise drop queued
+    messages on shutdown), and every publisher waits (up to `stop_flush_s` in all) until
+    its reliable subscribers (the recorder among them) acknowledged what it sent: a node
+    exits within 2 s of the signal.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     _BUILDING.clear()
-    node: GraphNode | None = None
+    nodes: list[GraphNode] = []
     executor: Any = None
     code = 0
     try:
         _BUILDING.set()
         signal.signal(signal.SIGINT, _request_stop)
         signal.signal(signal.SIGTERM, _request_stop)
-        node = node_factory()
+        for factory in node_factories:
+            nodes.append(factory())
         # From here a signal only sets the flag: raised inside rclpy's executor
         # constructor it would leave a half-built executor whose __del__ complains.
         _BUILDING.clear()
-        node.check_overrides()
+        for node in nodes:
+            node.check_overrides()
         executor = make_executor()
-        executor.add_node(node)
-        node.get_logger().info(UP_MESSAGE)
+        for node in nodes:
+            executor.add_node(node)
+        for node in nodes:
+            node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.1)
+        drain(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
@@ -256,12 +275,32 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
         if executor is not None:
             with contextlib.suppress(Exception):
                 executor.shutdown()
-        if node is not None:
-            node.flush(float(node.get_parameter("stop_flush_s").value))
+        deadline = time.monotonic() + max(
+            (float(n.get_parameter("stop_flush_s").value) for n in nodes), default=0.0
+        )
+        for node in nodes:
+            node.flush(max(0.0, deadline - time.monotonic()))
             node.write_stats()
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+#: A drained executor: this many waits in a row found nothing to run.
+DRAIN_IDLE_WAITS = 3
+DRAIN_WAIT_S = 0.02
+
+
+def drain(executor: Any, limit_s: float = 0.5) -> None:
+    """Run what the executor still holds: until DRAIN_IDLE_WAITS waits in a row of
+    DRAIN_WAIT_S each found nothing (a wait that returns early ran a callback), at most
+    `limit_s`. Timers firing meanwhile are run too; they only end the drain at its limit."""
+    end = time.monotonic() + limit_s
+    idle = 0
+    while idle < DRAIN_IDLE_WAITS and time.monotonic() < end and rclpy.ok():
+        start = time.monotonic()
+        executor.spin_once(timeout_sec=DRAIN_WAIT_S)
+        idle = idle + 1 if time.monotonic() - start >= 0.9 * DRAIN_WAIT_S else 0
 
 
 def _reason(exc: Exception, default: Any, low: float | None, high: float | None) -> str:

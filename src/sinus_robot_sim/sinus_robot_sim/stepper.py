@@ -38,7 +38,9 @@ Fail safe:
   awaited step is braked when its command arrives, so the pace stays); `plant: commands`
   is ERROR naming the node, with `detected_wall_time` and `named_wall_time`.
 
-Diagnostics: `plant: commands` and `plant: input`, at once on a change of level and
+Diagnostics: `plant: commands` and `plant: input` (and in real time `plant: timing`:
+achieved rate, late fraction, command latency; `sinus_common.timing`), at once on a
+change of level and
 every `diagnostics_period_s` of the plant's time, stamped with it (lock-step: the stamp
 of the last step taken, published before the next state). Their values depend on the
 wall clock only when they are not OK, so a healthy lock-step run publishes the same
@@ -58,6 +60,7 @@ from sinus_common import contract, safety
 from sinus_common.gates import InputGate, PhysicalRange, counts
 from sinus_common.joints import N_JOINTS
 from sinus_common.reading import MessageError, stamp_ns
+from sinus_common.timing import LoopTiming
 from sinus_robot_sim.params import PlantConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +69,7 @@ FloatArray = npt.NDArray[np.float64]
 WATCHED_TOPICS = (contract.PLANT_SERVO_JF.name, contract.SERVO_JF.name)
 COMMANDS_STATUS = "plant: commands"
 INPUT_STATUS = "plant: input"
+TIMING_STATUS = "plant: timing"
 
 #: (name, level, message, values) of one diagnostic status.
 Status = tuple[str, int, str, dict[str, object]]
@@ -174,6 +178,9 @@ class PlantStepper:
         self.braked_steps = 0
         self.ignored_commands = 0  # good commands ignored while an intruder publishes
         self.diag_period_ns = round(config.diagnostics_period_s * 1e9)
+        # Real time: the achieved rate and the commands that came too late for the step
+        # after the state they answer (`plant: timing`); lock-step has no deadlines.
+        self.timing = None if lockstep else LoopTiming(step_period_ns)
         self.next_diagnostics_ns = 0
         self.last_diagnostics_key: tuple[object, ...] | None = None
 
@@ -248,6 +255,8 @@ class PlantStepper:
         else:
             self.command = values["effort"]
             self.got_command = True
+            if self.timing is not None:
+                self.timing.answer(t, _clock(now))
             if self.watchdog.feed(_clock(now)):
                 out.append(Log("info", "commands are back"))
         return out
@@ -334,6 +343,8 @@ class PlantStepper:
         else:
             out.append(Step(self.command))
         self.step_index += 1
+        if self.timing is not None:
+            self.timing.step(clock_ns, clock_ns)
         out.append(PublishState(clock_ns, self.step_index))
         self._diagnostics(clock_ns, now, out)
         return out
@@ -425,6 +436,7 @@ class PlantStepper:
             self.commands_level(),
             safety.WARN if self.gate.dropped else safety.OK,
             tuple(self.intruders.names()),
+            None if self.timing is None else self.timing.level(),
         )
         if key == self.last_diagnostics_key and t < self.next_diagnostics_ns:
             return
@@ -433,7 +445,10 @@ class PlantStepper:
         silence_now = now.wall_ns if self.lockstep else t
         commands = (COMMANDS_STATUS, *self.commands_status(now.wall_ns, silence_now))
         gate = (INPUT_STATUS, *safety.status_of_gates([self.gate]))
-        out.append(PublishDiagnostics(t, (commands, gate)))
+        statuses: tuple[Status, ...] = (commands, gate)
+        if self.timing is not None:
+            statuses = (*statuses, (TIMING_STATUS, *self.timing.status()))
+        out.append(PublishDiagnostics(t, statuses))
 
     def stats(self) -> dict[str, object]:
         """The safety counts the node adds to its run statistics."""

@@ -21,6 +21,7 @@ from sinus_robot_sim.params import PlantConfig
 from sinus_robot_sim.stepper import (
     COMMANDS_STATUS,
     INPUT_STATUS,
+    TIMING_STATUS,
     Action,
     Dropped,
     Log,
@@ -68,8 +69,10 @@ def kinds(actions: list[Action]) -> list[str]:
 
 def commands_status(action: Action) -> tuple[int, str, dict[str, object]]:
     assert isinstance(action, PublishDiagnostics)
-    (name, level, message, values), gate = action.statuses
+    (name, level, message, values), gate, *timing = action.statuses
     assert name == COMMANDS_STATUS and gate[0] == INPUT_STATUS
+    # the timing status is real time's only (lock-step has no deadlines)
+    assert [t[0] for t in timing] == ([] if values["mode"] == "lockstep" else [TIMING_STATUS])
     return level, message, values
 
 
@@ -330,3 +333,26 @@ def test_stats_count_the_braking_and_the_refusals() -> None:
 def test_real_time_needs_the_nodes_clock() -> None:
     with pytest.raises(ValueError, match=r"Now\.clock_ns"):
         stepper(lockstep=False).start(Now(WALL0))
+
+
+def test_real_time_timing_counts_the_commands_that_came_too_late() -> None:
+    core = stepper(lockstep=False)
+    t0 = 5 * S
+    published = [a for a in core.start(Now(WALL0, t0)) if isinstance(a, PublishDiagnostics)]
+    period = core.dt_ns
+    t = t0
+    for k in range(200):
+        t += period
+        actions = core.on_timer(Now(WALL0, t))
+        published += [a for a in actions if isinstance(a, PublishDiagnostics)]
+        # every 4th state is answered after two periods, the others at once
+        answered = t + (2 * period if k % 4 == 0 else period // 4)
+        core.on_command(command(t), None, Now(WALL0, answered), healthy)
+    assert core.timing is not None
+    level, text, _ = core.timing.status()
+    assert level == WARN and "answered late" in text
+    assert 0.24 <= core.timing.late_fraction() <= 0.26
+    assert core.timing.rate_hz() == pytest.approx(1e9 / period)
+    # the change of level went out at once, as `plant: timing`
+    timing = [dict((s[0], s[1]) for s in a.statuses)[TIMING_STATUS] for a in published]
+    assert timing[0] == OK and WARN in timing

@@ -70,13 +70,13 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from sinus_bringup.analysis.realtime import AnswerStats, answer_stats, percentile  # noqa: F401
 from sinus_bringup.reports.cells import cell
 from sinus_fdi_observer.fuzzy_reference import ANTECEDENT_SAMPLES, skfuzzy_system
 
@@ -112,53 +112,6 @@ FIGURES: dict[str, tuple[str, float] | None] = {
 
 
 # --- pure parts: latency, on-time, progress rate, agreement ---------------------------
-
-
-@dataclass(frozen=True)
-class AnswerStats:
-    """How the states of a real-time run were answered (see `answer_stats`)."""
-
-    states: int
-    answered: int
-    on_time: int
-    on_time_fraction: float
-    answered_fraction: float
-    latency_ms: dict[str, float | None]
-
-
-def percentile(values: Sequence[float], q: float) -> float | None:
-    """The q-th percentile (0-100, linear interpolation) of `values`, None if empty."""
-    if len(values) == 0:
-        return None
-    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
-
-
-def answer_stats(
-    states: Mapping[int, int], commands: Mapping[int, int], period_ns: int
-) -> AnswerStats:
-    """Pair each state with the command carrying its stamp.
-
-    `states` and `commands` map a message stamp [ns] to its receive time [ns] (the first
-    receipt when a stamp came twice). A state is answered when a command with its stamp
-    exists, and on time when that command was received at most `period_ns` after the
-    state. Latencies (command receipt - state receipt, ms) over the answered states:
-    p50, p99, max (None when nothing was answered).
-    """
-    latencies = [(commands[s] - t) * 1e-6 for s, t in states.items() if s in commands]
-    on_time = sum(1 for x in latencies if x <= period_ns * 1e-6)
-    n = len(states)
-    return AnswerStats(
-        states=n,
-        answered=len(latencies),
-        on_time=on_time,
-        on_time_fraction=on_time / n if n else 0.0,
-        answered_fraction=len(latencies) / n if n else 0.0,
-        latency_ms={
-            "p50": percentile(latencies, 50.0),
-            "p99": percentile(latencies, 99.0),
-            "max": max(latencies) if latencies else None,
-        },
-    )
 
 
 def rate_from_progress(samples: Sequence[tuple[int, int]], final: int) -> float | None:
@@ -558,42 +511,10 @@ def measure_realtime(
     out: Path, duration_s: float, rate_hz: float, *, controller: str, observer: str
 ) -> dict[str, Any]:
     """The whole graph in real time; on-time answers, latency, losses, CPU (see module)."""
-    from sinus_common import contract
-
     load_before = _load()
     run, summary = _graph_run(out, "realtime", duration_s, rate_hz, controller, observer)
-    period_ns = round(1e9 / rate_hz)
-    receipts = read_receipts(
-        out / "bag",
-        (contract.MEASURED_JS.name, contract.SERVO_JF.name, contract.PLANT_MEASURED_JS.name),
-    )
-    states, commands = receipts[contract.MEASURED_JS.name], receipts[contract.SERVO_JF.name]
-    stats = answer_stats(states, commands, period_ns)
-    # The same pairing from the plant's sample time (its stamp) instead of the receipt.
-    sampled = answer_stats({s: s for s in states}, commands, period_ns)
-    plant_stamps = np.array(sorted(receipts[contract.PLANT_MEASURED_JS.name]), dtype=np.int64)
-    periods = np.diff(plant_stamps) * 1e-6
-    span_s = (plant_stamps[-1] - plant_stamps[0]) * 1e-9 if len(plant_stamps) > 1 else 0.0
     return {
-        **asdict(stats),
-        "latency_measured": "recorder receive time of /slave/servo_jf minus that of "
-        "/slave/measured_js with the same stamp (bag log times, system clock)",
-        "from_sample": {
-            "on_time_fraction": sampled.on_time_fraction,
-            "latency_ms": sampled.latency_ms,
-            "measured": "recorder receive time of /slave/servo_jf minus its stamp "
-            "(the plant's sample time of the state it answers)",
-        },
-        "plant": {
-            "steps": len(plant_stamps),
-            "steps_per_s": (len(plant_stamps) - 1) / span_s if span_s > 0 else None,
-            "period_ms": {
-                "p50": percentile(list(periods), 50.0),
-                "p99": percentile(list(periods), 99.0),
-                "max": float(periods.max()) if len(periods) else None,
-            },
-        },
-        "rate_hz": rate_hz,
+        **summary["realtime"],
         "duration_s": duration_s,
         "controller": controller,
         "observer": observer,

@@ -42,6 +42,8 @@ import numpy as np
 
 from sinus_bringup.analysis.rundir import read_streams
 from sinus_bringup.reports.cells import cell, table_head, table_row
+from sinus_bringup.run.graph import DEFAULT_LAYOUT
+from sinus_bringup.run.options import add_layout_argument
 from sinus_common import contract
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -531,11 +533,13 @@ def cases() -> list[Case]:
 # Running
 
 
-def _run(out: Path, args: tuple[str, ...], seed: int) -> tuple[int, str]:
+def _run(
+    out: Path, args: tuple[str, ...], seed: int, layout: str = DEFAULT_LAYOUT
+) -> tuple[int, str]:
     if out.exists():
         shutil.rmtree(out)
     command = [sys.executable, "-m", "sinus_bringup.scenario", "--out", str(out), "--quiet"]
-    command += [*args, "--seed", str(seed)]
+    command += [*args, "--seed", str(seed), "--layout", layout]
     result = subprocess.run(command, capture_output=True, text=True, check=False)
     return result.returncode, (result.stderr or result.stdout).strip()
 
@@ -548,9 +552,9 @@ def _injector_stats(run_dir: Path) -> dict[str, Any]:
     return {}
 
 
-def run_case(case: Case, out: Path, seed: int) -> dict[str, Any]:
+def run_case(case: Case, out: Path, seed: int, layout: str = DEFAULT_LAYOUT) -> dict[str, Any]:
     started = time.monotonic()
-    code, text = _run(out / case.name, case.args, seed)
+    code, text = _run(out / case.name, case.args, seed, layout)
     record: dict[str, Any] = {"case": case.name, "what": case.what, "run": str(out / case.name)}
     if code != 0:
         return {
@@ -570,7 +574,7 @@ def run_case(case: Case, out: Path, seed: int) -> dict[str, Any]:
         ctx["injector_name"] = injected.get("node", "")
     if case.reference is not None:
         ref_dir = out / f"{case.name}_reference"
-        ref_code, ref_text = _run(ref_dir, case.reference, seed)
+        ref_code, ref_text = _run(ref_dir, case.reference, seed, layout)
         if ref_code != 0:
             return {**record, "survived": False, "held": False, "why": f"reference: {ref_text}"}
         ctx["reference"] = read_run(ref_dir / "bag")
@@ -652,7 +656,7 @@ def benchmark_reliability(args: argparse.Namespace) -> int:
     total = len(chosen) + (1 if not args.cases or "config_error" in args.cases else 0)
     for i, case in enumerate(chosen, 1):
         print(f"[reliability] {i}/{total} {case.name}: {case.what}", flush=True)
-        result = run_case(case, runs, args.seed)
+        result = run_case(case, runs, args.seed, args.layout)
         results.append(result)
         print(
             f"[reliability]   survived {result.get('survived')}, held {result.get('held')}"
@@ -672,6 +676,7 @@ def benchmark_reliability(args: argparse.Namespace) -> int:
     }
     report = {
         "seed": args.seed,
+        "layout": args.layout,
         "cases": results,
         "totals": totals,
         "targets": {
@@ -691,5 +696,6 @@ def benchmark_reliability(args: argparse.Namespace) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seed", type=int, default=SEED)
+    add_layout_argument(parser)
     names = [c.name for c in cases()] + ["config_error"]
     parser.add_argument("--cases", nargs="*", default=None, choices=names, help="default: all")

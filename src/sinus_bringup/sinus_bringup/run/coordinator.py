@@ -19,6 +19,7 @@ from typing import Any
 
 from sinus_bringup import scenario_files
 from sinus_bringup.analysis.fdi_score import JointEvents, recording_from_streams, score
+from sinus_bringup.analysis.realtime import realtime_figures
 from sinus_bringup.analysis.rundir import read_streams
 from sinus_bringup.analysis.summary import (
     RunIdentity,
@@ -67,7 +68,7 @@ class Run:
         self.steps = round(self.duration_s * opts.rate_hz)
         # The parameters of every node; --params checked before anything is created.
         self.params = run_parameters(opts, self.scenario, self.duration_s, self.dir)
-        self.launcher = Launcher(self.dir / "logs")
+        self.launcher = Launcher(self.dir / "logs", opts.layout)
         self.interventions = Interventions(opts, self.launcher, self.dir, self.say, self.run_time_s)
         self.graph_snapshot: dict[str, dict[str, list[str]]] = {}
         self.namespaces: dict[str, str] = {}  # node -> its network namespace
@@ -106,7 +107,7 @@ class Run:
             self.say(
                 f"[scenario] {self.scenario.name} / {opts.controller} / {opts.mode}, "
                 f"{self.duration_s:g} s at {opts.rate_hz:g} Hz, seed {opts.seed}, "
-                f"ROS_DOMAIN_ID {domain}"
+                f"layout {opts.layout}, ROS_DOMAIN_ID {domain}"
             )
             try:
                 self.launcher.start_graph(env, params_file, opts.master_netns)
@@ -236,6 +237,11 @@ class Run:
                 "network_namespaces": self.namespaces,
                 "recorder_killed": recovery,
                 "injected": self.injected,
+                **(
+                    {}
+                    if self.opts.lockstep
+                    else {"realtime": realtime_figures(streams, self.opts.rate_hz)}
+                ),
                 "lost": int(sum(lost.values())),
                 "lost_per_topic": lost,
                 "bag": str(bag),

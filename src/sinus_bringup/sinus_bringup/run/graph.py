@@ -15,6 +15,35 @@ NODES = (
     ("master", "sinus_master_input", "master_node"),
 )
 NODE_NAMES = tuple(name for name, _, _ in NODES)
+# Each node's class, for processes that hold several (`compose`): "module:Class".
+NODE_CLASSES = {
+    "recorder": "sinus_bringup.record.recorder:RecorderNode",
+    "plant": "sinus_robot_sim.plant_node:PlantNode",
+    "bridge": "sinus_robot_sim.bridge_node:BridgeNode",
+    "diagnosis": "sinus_fdi_observer.diagnosis_node:DiagnosisNode",
+    "controller": "sinus_ftc_controller.controller_node:ControllerNode",
+    "master": "sinus_master_input.master_node:MasterNode",
+}
+# Process layouts: (process name, its nodes), in start order. The same nodes, names,
+# parameters and topics in each; only which nodes share a process (and so one executor
+# thread and one DDS participant) differs. The recorder is alone in every layout: it is
+# stopped last, once it has recorded everything the others say they published.
+LAYOUTS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
+    "per-node": tuple((name, (name,)) for name in NODE_NAMES),
+    "composed": (
+        ("recorder", ("recorder",)),
+        ("slave", ("plant", "bridge")),
+        ("control", ("diagnosis", "controller")),
+        ("master", ("master",)),
+    ),
+}
+DEFAULT_LAYOUT = "per-node"
+
+
+def process_of(layout: str, node: str) -> tuple[str, tuple[str, ...]]:
+    """(process name, its nodes) of the process that holds `node` in `layout`."""
+    return next(group for group in LAYOUTS[layout] if node in group[1])
+
 
 # What "connected" means: per topic, at least this many publishers and subscriptions.
 EXPECTED_GRAPH = {

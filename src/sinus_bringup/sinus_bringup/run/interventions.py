@@ -39,6 +39,7 @@ class Interventions:
         self.run_time_s = run_time_s
         self.log: list[dict[str, Any]] = []  # what was done, at what run time [s]
         self.killed = False
+        self.killed_nodes: tuple[str, ...] = ()  # the nodes the killed process held
         self.restarted = False
         self.killed_wall: float | None = None
         self._injectors: dict[int, NodeProcess] = {}  # running, by index into injections
@@ -63,22 +64,25 @@ class Interventions:
         if not self.killed and t_s >= opts.kill_at_s:
             proc = self.launcher.kill(opts.kill_node)
             self.killed = True
+            self.killed_nodes = proc.nodes
             self.killed_wall = time.monotonic()
-            self._note(proc.name, "SIGKILL", t_s)
-            self.say(f"[scenario] t = {t_s:6.2f} s: killed {proc.name} (SIGKILL)")
+            for node in proc.nodes:
+                self._note(node, "SIGKILL", t_s)
+            self.say(f"[scenario] t = {t_s:6.2f} s: killed {_process(proc)} (SIGKILL)")
         restart = opts.restart_after_s
         due = restart is not None and t_s >= opts.kill_at_s + restart
         if self.killed and not self.restarted and due:
-            self.launcher.restart(opts.kill_node)
+            proc = self.launcher.restart(opts.kill_node)
             self.restarted = True
-            self._note(opts.kill_node, "restart", t_s)
-            self.say(f"[scenario] t = {t_s:6.2f} s: restarted {opts.kill_node}")
+            for node in proc.nodes:
+                self._note(node, "restart", t_s)
+            self.say(f"[scenario] t = {t_s:6.2f} s: restarted {_process(proc)}")
 
     def plant_gone(self) -> bool:
-        return self.killed and self.opts.kill_node == "plant"
+        return self.killed and "plant" in self.killed_nodes
 
     def recorder_gone(self) -> bool:
-        return self.killed and self.opts.kill_node == "recorder"
+        return self.killed and "recorder" in self.killed_nodes
 
     def injector_command(self, index: int) -> tuple[str, list[str]]:
         kind, topic, _, _ = self.opts.injections[index]
@@ -143,3 +147,10 @@ class Interventions:
     def kill_all(self) -> None:
         for proc in self._injectors.values():
             proc.kill()
+
+
+def _process(proc: NodeProcess) -> str:
+    """A process as the run's messages name it: its node, or its name and its nodes."""
+    if proc.nodes == (proc.name,):
+        return proc.name
+    return f"{proc.name} ({', '.join(proc.nodes)})"

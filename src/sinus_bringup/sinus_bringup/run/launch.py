@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from sinus_bringup.run.graph import NODES
+from sinus_bringup.run.graph import DEFAULT_LAYOUT, LAYOUTS, NODES
 from sinus_bringup.run.graph_node import OrchestratorNode
 from sinus_bringup.run.processes import (
     NodeProcess,
@@ -31,37 +31,64 @@ def node_command(name: str, package: str, exe: str, params_file: Path) -> list[s
     ]
 
 
-class Launcher:
-    """The run's node processes (each logging to LOGS/<name>.log) and their commands."""
+def compose_command(nodes: tuple[str, ...], params_file: Path) -> list[str]:
+    """The command line of one process holding `nodes`, reading `params_file`."""
+    return [
+        str(executable("sinus_bringup", "compose")),
+        *nodes,
+        "--ros-args",
+        "--params-file",
+        str(params_file),
+    ]
 
-    def __init__(self, logs: Path) -> None:
+
+class Launcher:
+    """The run's processes (each logging to LOGS/<process>.log) and their commands, in a
+    process layout of `run.graph.LAYOUTS`: one process per node, or composed."""
+
+    def __init__(self, logs: Path, layout: str = DEFAULT_LAYOUT) -> None:
         self.logs = logs
+        self.layout = layout
         self.env: dict[str, str] = {}
         self.processes: list[NodeProcess] = []
         self.commands: dict[str, list[str]] = {}
+        self.groups: dict[str, tuple[str, ...]] = dict(LAYOUTS[layout])
 
     def start_graph(self, env: dict[str, str], params_file: Path, master_netns: str | None) -> None:
-        """Start every node of NODES, in order (the master in `master_netns` if given)."""
+        """Start every process of the layout, in order (the master's in `master_netns`
+        if given)."""
         self.env = env
-        for name, package, exe in NODES:
-            command = node_command(name, package, exe, params_file)
-            if name == "master" and master_netns is not None:
+        executables = {name: (package, exe) for name, package, exe in NODES}
+        for process, nodes in LAYOUTS[self.layout]:
+            if len(nodes) == 1:
+                command = node_command(nodes[0], *executables[nodes[0]], params_file)
+            else:
+                command = compose_command(nodes, params_file)
+            if "master" in nodes and master_netns is not None:
                 command = ["ip", "netns", "exec", master_netns, *command]
-            self.commands[name] = command
-            self.start(name, command, self.logs / f"{name}.log")
+            self.commands[process] = command
+            self.start(process, command, self.logs / f"{process}.log")
 
     def start(self, name: str, command: list[str], log: Path) -> NodeProcess:
-        proc = NodeProcess(name, command, log, self.env)
+        proc = NodeProcess(name, command, log, self.env, nodes=self.groups.get(name, (name,)))
         proc.start()
         self.processes.append(proc)
         return proc
 
-    def restart(self, name: str) -> NodeProcess:
-        """Start a killed node again, with its first command, logging to <name>.restarted.log."""
+    def process_name(self, node: str) -> str:
+        """The name of the process that holds `node`."""
+        return next(p for p, nodes in self.groups.items() if node in nodes)
+
+    def restart(self, node: str) -> NodeProcess:
+        """Start the killed process of `node` again, with its first command, logging to
+        <process>.restarted.log."""
+        name = self.process_name(node)
         return self.start(name, self.commands[name], self.logs / f"{name}.restarted.log")
 
-    def kill(self, name: str) -> NodeProcess:
-        """SIGKILL a node; from then on it is not one of the run's processes."""
+    def kill(self, node: str) -> NodeProcess:
+        """SIGKILL the process of `node` (and so every node it holds); from then on it is
+        not one of the run's processes."""
+        name = self.process_name(node)
         proc = next(p for p in self.processes if p.name == name)
         proc.kill()
         self.processes.remove(proc)
@@ -104,7 +131,8 @@ class Launcher:
     def namespaces(self) -> dict[str, str]:
         """Each running node's network namespace."""
         return {
-            p.name: network_namespace(p.process.pid)
+            node: network_namespace(p.process.pid)
             for p in self.processes
             if p.process is not None
+            for node in p.nodes
         }

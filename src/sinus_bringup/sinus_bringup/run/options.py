@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,7 @@ class RunOptions:
     duration_s: float | None
     out: Path
     mode: str = "lockstep"
+    layout: str = "per-node"  # run.graph.LAYOUTS: which nodes share a process
     observer: str = "ts_rflo"
     seed: int = 0
     rate_hz: float = 500.0
@@ -46,3 +48,19 @@ class RunOptions:
     def observer_based(self) -> bool:
         """The controller reads the diagnosis node's estimates (oflc, adaptive)."""
         return self.controller in ("oflc", "adaptive")
+
+
+def add_layout_argument(parser: argparse.ArgumentParser) -> None:
+    """`--layout`, as every command that runs the graph takes it."""
+    from sinus_bringup.run.graph import DEFAULT_LAYOUT, LAYOUTS
+
+    groups = "; ".join(
+        f"{layout}: " + " ".join("+".join(nodes) for _, nodes in LAYOUTS[layout])
+        for layout in LAYOUTS
+    )
+    parser.add_argument(
+        "--layout",
+        default=DEFAULT_LAYOUT,
+        choices=tuple(LAYOUTS),
+        help=f"which nodes share a process ({groups}); the same nodes and topics in each",
+    )

@@ -40,14 +40,20 @@ def executable(package: str, name: str) -> Path:
 
 @dataclass
 class NodeProcess:
-    """One node running as its own process, its output in a log file."""
+    """One process of the graph (`nodes`: the nodes it holds, by default the one named
+    `name`), its output in a log file."""
 
     name: str
     command: list[str]
     log_path: Path
     env: dict[str, str]
+    nodes: tuple[str, ...] = ()
     process: subprocess.Popen[bytes] | None = None
     _log: IO[bytes] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.nodes:
+            self.nodes = (self.name,)
 
     def start(self) -> None:
         self._log = self.log_path.open("wb")

@@ -66,7 +66,7 @@ def stop_graph(
     injected = {
         p.name: dict(read_json(stats / f"{p.name}.json").get("published", {})) for p in injectors
     }
-    published = published_counts(stats, [p.name for p in nodes])
+    published = published_counts(stats, [n for p in nodes for n in p.nodes])
     if recorder is None:  # killed: what its bag holds is recovered by the summary
         if failures:
             raise _unclean(failures, logs)
