@@ -39,7 +39,19 @@ class GraphNode(Node):
         self.published: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self._publishers_to_flush: list[Any] = []
+        self._throttled_until: dict[str, float] = {}
         self.declare_struct(params.GraphNodeConfig)
+
+    def log_throttled(self, key: str, level: str, text: str, period_s: float = 1.0) -> None:
+        """Log `text` at `level` ("info", "warning", "error") at most once per `period_s`
+        for the call site `key`. rclpy's own `throttle_duration_sec` inspects the caller's
+        frame and resolves file paths on every call, logged or not: ~1 ms, which took half
+        of a lagging bridge's CPU dropping stale messages, so it fell further behind."""
+        now = time.monotonic()
+        if now < self._throttled_until.get(key, 0.0):
+            return
+        self._throttled_until[key] = now + period_s
+        getattr(self.get_logger(), level)(text)
 
     def declare(self, name: str, default: Any, description: str, **limits: Any) -> Any:
         """Declare a parameter with a descriptor (and range) and return its value; `limits`
@@ -169,26 +181,25 @@ class GraphNode(Node):
             print(f"error: parameter stats_dir: cannot write {path}: {exc}", flush=True)
 
 
-#: Environment variable choosing the executor every node spins with: "single" (default,
-#: rclpy's SingleThreadedExecutor) or "events" (rclpy's experimental EventsExecutor).
+#: Environment variable choosing the executor every node spins with: "static" (default,
+#: sinus_common.executor.StaticExecutor), "single" (rclpy's SingleThreadedExecutor) or
+#: "events" (rclpy's experimental EventsExecutor).
 EXECUTOR_ENV = "SINUS_ROS_EXECUTOR"
-EXECUTORS = ("single", "events")
+EXECUTORS = ("static", "single", "events")
 
 
 def make_executor(kind: str | None = None) -> Any:
     """The executor a graph node spins with: `kind`, else $SINUS_ROS_EXECUTOR, else
-    "single".
+    "static".
 
-    "single" is rclpy's SingleThreadedExecutor, added to once (rclpy.spin_once(node)
-    adds and removes the node around every callback). For every wake-up it rebuilds a
-    wait set of all the node's subscriptions, timers, services and QoS event handlers:
-    half of each node's CPU and four fifths of the recorder's in a lock-step run
-    (py-spy). "events" is rclpy.experimental.EventsExecutor (C++), which runs each
-    callback as its event arrives: 92 us of CPU per JointState received here against
-    200-260 us, the five-process ring 1.6 times as fast, lock-step bags byte-identical.
-    It is not the default yet: in one of five runs with a node killed and restarted,
-    the recorder missed the plant's last 20 backbone messages (not seen with "single").
-    Callbacks run one at a time in the spinning thread with either.
+    "static" (`sinus_common.executor.StaticExecutor`) waits on one wait set built once:
+    the five-process ring 2.1 times as fast as with "single" (792 against 328-385 laps/s,
+    load 3.6-4.2). "single" is rclpy's SingleThreadedExecutor, which rebuilds a wait set
+    of every entity at every wake-up. "events" is rclpy.experimental.EventsExecutor (C++),
+    as fast as "static" (736 laps/s), but in rclpy 7.1.6 it fails on a callback that
+    takes the message info, which the plant, bridge and controller need for their
+    intruder guards: only the recorder, diagnosis and master can run on it. Callbacks run
+    one at a time in the spinning thread with all three.
     """
     choice = kind or os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
     if choice not in EXECUTORS:
@@ -197,6 +208,10 @@ def make_executor(kind: str | None = None) -> Any:
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
+    if choice == "static":
+        from sinus_common.executor import StaticExecutor
+
+        return StaticExecutor()
     return SingleThreadedExecutor()
 
 

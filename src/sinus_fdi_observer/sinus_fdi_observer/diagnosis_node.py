@@ -150,7 +150,7 @@ class DiagnosisNode(GraphNode):
             t_ns, values = self.gates[topic].accept(msg, self.clock_reference(msg))
         except MessageError as exc:
             self.dropped[topic] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self.log_throttled("input", "warning", str(exc))
             self.publish_input_status()
             return None
         self.inputs.accepted(topic, t_ns)

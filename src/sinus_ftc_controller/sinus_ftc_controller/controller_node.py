@@ -116,7 +116,7 @@ class ControllerNode(GraphNode):
             return gate.accept(msg, self.now_ns())
         except MessageError as exc:
             self.dropped[gate.topic] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self.log_throttled("input", "warning", str(exc))
             return None
 
     def intruders_present(self) -> bool:
@@ -228,7 +228,7 @@ class ControllerNode(GraphNode):
         """Log what changed, compute and publish the command and the gains of `step`."""
         log = self.get_logger()
         if step.fell_back:
-            log.warning(STALE_MESSAGE, throttle_duration_sec=1.0)
+            self.log_throttled("fallback", "warning", STALE_MESSAGE)
         if step.hold_began is not None:
             log.warning(f"holding: {', '.join(step.hold_began)}")
         elif step.released:
@@ -255,7 +255,7 @@ class ControllerNode(GraphNode):
         try:
             self.intruders.poll(self.publisher_query, self.steady_ns())
         except Exception as exc:  # the graph query failing (e.g. at shutdown) stops nothing
-            self.get_logger().warning(f"intruder poll: {exc}", throttle_duration_sec=5.0)
+            self.log_throttled("poll", "warning", f"intruder poll: {exc}", 5.0)
             return
         self.check_intruders()
 

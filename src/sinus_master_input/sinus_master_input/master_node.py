@@ -89,7 +89,7 @@ class MasterNode(GraphNode):
             # No input until a good message: operator absent, the master holds.
             self.joy_input = ([], [])
             self.dropped[JOY_TOPIC] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self.log_throttled("input", "warning", str(exc))
 
     def on_clock(self, msg: Clock) -> None:
         self.tick(stamp_ns(msg.clock))
@@ -104,7 +104,7 @@ class MasterNode(GraphNode):
             try:
                 master_q, clutch, present = self.joy.step(axes, buttons, dt)
             except ValueError as exc:
-                self.get_logger().warning(f"/joy: {exc}", throttle_duration_sec=1.0)
+                self.log_throttled("joy", "warning", f"/joy: {exc}")
                 master_q, clutch, present = self.joy.step([], [], 0.0)
         else:
             t_traj = t_ns if self.lockstep() else t_ns - self.t0_ns

@@ -211,13 +211,13 @@ class BridgeNode(GraphNode):
         if topic in self.core.sender_guards:
             reason = self.core.sender(topic, seq, self.steady_ns(), self.publisher_query)
             if reason is not None:
-                self.get_logger().error(reason, throttle_duration_sec=1.0)
+                self.log_throttled("sender", "error", reason)
                 return None
         try:
             return self.core.accept(topic, msg, self.clock_ns())
         except MessageError as exc:
             self.dropped[topic] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self.log_throttled("input", "warning", str(exc))
             self.update_input_status(None)
             return None
 

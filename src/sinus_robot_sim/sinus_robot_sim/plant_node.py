@@ -193,7 +193,7 @@ class PlantNode(GraphNode):
                     self.pace_timer.cancel()
             elif isinstance(action, stepper.Dropped):
                 self.dropped[action.topic] += 1
-                self.get_logger().warning(action.text, throttle_duration_sec=1.0)
+                self.log_throttled("dropped", "warning", action.text)
             else:
                 self.log(action)
 
@@ -205,7 +205,7 @@ class PlantNode(GraphNode):
         elif entry.level == "error":
             logger.error(entry.text)
         elif entry.throttled:
-            logger.warning(entry.text, throttle_duration_sec=1.0)
+            self.log_throttled("core", "warning", entry.text)
         else:
             logger.warning(entry.text)
 

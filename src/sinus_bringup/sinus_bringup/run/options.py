@@ -27,7 +27,6 @@ class RunOptions:
     duration_s: float | None
     out: Path
     mode: str = "lockstep"
-    layout: str = "per-node"  # run.graph.LAYOUTS: which nodes share a process
     observer: str = "ts_rflo"
     seed: int = 0
     rate_hz: float = 500.0
@@ -39,6 +38,7 @@ class RunOptions:
     restart_after_s: float | None = None  # and start it again this much later
     # --inject: (kind, topic, at_s, for_s or None) each; see sinus_bringup.run.injector
     injections: tuple[tuple[str, str, float, float | None], ...] = ()
+    layout: str = "per-node"  # run.graph.LAYOUTS: which nodes share a process
 
     @property
     def lockstep(self) -> bool:
