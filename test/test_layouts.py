@@ -55,11 +55,14 @@ def test_composed_runs_the_graph_in_fewer_processes(
     assert sorted(p.stem for p in (out / "stats").glob("*.json")) == sorted(NODE_NAMES)
     assert summary["lost"] == 0
     assert summary["options"]["layout"] == "composed"
-    publishers = summary["graph"]
-    assert publishers  # the graph as the orchestration saw it, by node name
-    text = str(publishers)
-    for node in NODE_NAMES:
-        assert f"/{node}" in text, node
+    # the graph as the orchestration saw it names every node as itself
+    seen = {
+        name
+        for endpoints in summary["graph"].values()
+        for names in endpoints.values()
+        for name in names
+    }
+    assert seen >= set(NODE_NAMES)
 
 
 def test_lockstep_bags_are_the_same_in_both_layouts(

@@ -33,7 +33,8 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         str(out),
         *("--ring-laps", "200"),
         *("--lockstep-duration", "1"),
-        *("--realtime-duration", "2"),
+        *("--realtime-duration", "2", "--realtime-rates", "500"),
+        *("--ftc-duration", "1.5"),
         *("--core-steps", "200"),
         *("--fuzzy-calls", "50", "--skfuzzy-calls", "3"),
         *("--batch-seeds", "1", "--batch-duration", "0.5", "--match-duration", "1"),
@@ -52,32 +53,44 @@ def test_every_headline_figure_is_there_and_finite(report: dict[str, Any]) -> No
         assert finite(report[key]), key
     assert report["ring_floor_steps_per_s"] > 0
     assert report["ring"]["laps"] == 200
-    rt = report["realtime"]
-    for key in ("on_time_fraction", "answered_fraction"):
-        assert 0.0 <= rt[key] <= 1.0, key
-    assert rt["states"] > 0
-    assert isinstance(rt["lost"], int)
-    if rt["answered"]:
-        assert finite(rt["latency_ms"]["p50"])
-        assert finite(rt["latency_ms"]["p99"])
-    assert {t["name"] for t in report["targets"]} >= {
-        "lockstep_ratio",
-        "realtime.on_time_fraction",
-        "realtime.latency_ms.p99",
-        "realtime.lost",
+    assert set(report["layouts"]) == {"per-node", "composed"}
+    for layout, section in report["layouts"].items():
+        assert finite(section["lockstep"]["steps_per_s"]), layout
+        rt = section["realtime"]["500"]
+        for key in ("on_time_fraction", "answered_fraction"):
+            assert 0.0 <= rt[key] <= 1.0, (layout, key)
+        assert rt["states"] > 0 and rt["layout"] == layout
+        assert isinstance(rt["lost"], int)
+        if rt["answered"]:
+            assert finite(rt["latency_ms"]["p50"])
+            assert finite(rt["latency_ms"]["p99"])
+        ftc = section["ftc_check"]
+        assert finite(ftc["lockstep_tip_mean_mm"]) and finite(ftc["realtime_tip_mean_mm"])
+        assert len(ftc["faults_lockstep"]) == 2  # actuator_sensor injects two faults
+        assert isinstance(ftc["passed"], bool)
+    assert isinstance(report["realtime_500_holds_in"], list)
+    names = {t["name"] for t in report["targets"]}
+    assert names >= {
+        "layouts.per-node.lockstep.ratio",
+        "layouts.per-node.realtime.500.on_time_fraction",
+        "layouts.composed.realtime.1000.latency_ms.p99",
+        "layouts.per-node.ftc_check.tip_ratio",
         "core_step_us",
         "fuzzy_speedup_vs_skfuzzy",
     }
 
 
-def test_cpu_is_measured_for_every_node(report: dict[str, Any]) -> None:
-    nodes = {"recorder", "plant", "bridge", "diagnosis", "controller", "master"}
-    for section in ("lockstep", "realtime"):
-        cpu = report[section]["cpu"]
-        assert set(cpu) == nodes, section
-        for name, figures in cpu.items():
-            assert finite(figures["cpu_s_total"]), (section, name)
-            assert figures["cpu_s_total"] > 0.0, (section, name)
+def test_cpu_is_measured_for_every_process(report: dict[str, Any]) -> None:
+    from sinus_bringup.run.graph import LAYOUTS
+
+    for layout, section in report["layouts"].items():
+        processes = {name for name, _nodes in LAYOUTS[layout]}
+        for run in (section["lockstep"], section["realtime"]["500"]):
+            cpu = run["cpu"]
+            assert set(cpu) == processes, layout
+            for name, figures in cpu.items():
+                assert finite(figures["cpu_s_total"]), (layout, name)
+                assert figures["cpu_s_total"] > 0.0, (layout, name)
 
 
 def test_fuzzy_engines_agree(report: dict[str, Any]) -> None:

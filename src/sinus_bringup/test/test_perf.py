@@ -144,3 +144,19 @@ def test_markdown_of_a_partial_report() -> None:
     text = markdown(report)
     assert "| core_step_us | 42 | <= 50 | yes |" in text
     assert "core step: 42 us median" in text
+
+
+def test_real_time_holds_only_on_time_without_losses_and_with_the_ftc_check() -> None:
+    from sinus_bringup.bench.perf import realtime_holds
+
+    def section(on_time: float, p99: float | None, lost: int, passed: bool) -> dict:
+        rt = {"on_time_fraction": on_time, "latency_ms": {"p99": p99}, "lost": lost}
+        return {"realtime": {"500": rt}, "ftc_check": {"passed": passed}}
+
+    assert realtime_holds(section(0.995, 1.5, 0, True))
+    assert not realtime_holds(section(0.98, 1.5, 0, True))  # late
+    assert not realtime_holds(section(0.995, 2.5, 0, True))  # p99 too long
+    assert not realtime_holds(section(0.995, None, 0, True))  # nothing answered
+    assert not realtime_holds(section(0.995, 1.5, 3, True))  # lost messages
+    assert not realtime_holds(section(0.995, 1.5, 0, False))  # tracking or diagnosis off
+    assert not realtime_holds({"realtime": {}})  # not measured

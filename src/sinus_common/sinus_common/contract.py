@@ -8,7 +8,7 @@ node gets a topic's rclpy `QoSProfile` from `Topic.qos` (rclpy is imported then)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from typing import Any
 
@@ -28,6 +28,8 @@ class QosSpec:
 # discovery is not symmetric in time) still receives it: start-up cannot drop step 0.
 STREAM_DEPTH = 1000
 STREAM = QosSpec(depth=STREAM_DEPTH)
+# Real time: what the loop's nodes keep of their inputs (Topic.input_qos).
+LATEST_DEPTH = 1
 # /clock: what rclpy's time source subscribes with is volatile, reliable is compatible.
 CLOCK_SPEC = QosSpec(depth=STREAM_DEPTH)
 # /fault/truth: the injected faults (ground truth for scoring). Published on changes and at
@@ -68,6 +70,16 @@ class Topic:
     def qos(self) -> Any:
         """The rclpy `QoSProfile` of this topic (imports rclpy)."""
         return qos_profile(self.qos_spec)
+
+    def input_qos(self, lockstep: bool) -> Any:
+        """The QoS a node of the control loop subscribes with: the topic's in lock-step
+        (every step, none lost); in real time a latest-value stream (KEEP_LAST
+        LATEST_DEPTH), so a late message is replaced by the next one instead of queueing
+        behind it. Only the loop's own inputs: the recorder and the diagnosis node (whose
+        observers need every sample) keep the deep history."""
+        if lockstep:
+            return self.qos
+        return qos_profile(replace(self.qos_spec, depth=LATEST_DEPTH))
 
 
 MASTER_SETPOINT_JS = Topic("/master/setpoint_js", "sensor_msgs/msg/JointState", STREAM)

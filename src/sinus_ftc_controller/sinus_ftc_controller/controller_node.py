@@ -33,6 +33,7 @@ from sinus_common.joints import ConfigError
 from sinus_common.node import GraphNode, StartupError, run
 from sinus_common.reading import MessageError
 from sinus_common.safety import publisher_names, sequence_number
+from sinus_common.timing import LoopTiming
 from sinus_ftc_controller.pairing import ACTUATOR, ENCODER, Estimates, Pair
 from sinus_ftc_controller.params import ControllerConfig
 from sinus_ftc_controller.parts import build_parts
@@ -40,6 +41,9 @@ from sinus_ftc_controller.status import STALE_MESSAGE
 from sinus_ftc_controller.supervisor import LawInputs
 from sinus_robot_sim.dynamics import load_plant_params
 from sinus_robot_sim.slave import default_plant_file
+
+#: Real time only: how soon states are answered (sinus_common.timing).
+TIMING_STATUS = "controller: timing"
 
 
 class ControllerNode(GraphNode):
@@ -72,6 +76,9 @@ class ControllerNode(GraphNode):
         self.wall_time: Callable[[], float] = time.time
         self.now_ns: Callable[[], int] = self._node_clock_ns
         self.publisher_query = publisher_names(self)
+        # Real time: how soon each state is answered (`controller: timing`): the command
+        # published within one period of the state's sample time, or late.
+        self.timing = None if self.is_lockstep else LoopTiming(parts.period_ns)
         self._wire(parts.period_ns)
 
     def _wire(self, period_ns: int) -> None:
@@ -105,7 +112,8 @@ class ControllerNode(GraphNode):
         self.create_timer(self.config.intruder_poll_s, self.poll_intruders, clock=steady)
 
     def subscribe(self, topic: contract.Topic, callback: Any, *, raw: bool = False) -> None:
-        self.create_subscription(JointState, topic.name, callback, topic.qos, raw=raw)
+        qos = topic.input_qos(self.is_lockstep)
+        self.create_subscription(JointState, topic.name, callback, qos, raw=raw)
 
     def _node_clock_ns(self) -> int:
         return int(self.get_clock().now().nanoseconds)
@@ -141,7 +149,10 @@ class ControllerNode(GraphNode):
                 self.pairer.add_state(t, q, qd, self.wall_clock(), self.intruders_present())
             )
             return
-        if self.supervisor.state(t, q, qd, self.now_ns()):
+        now = self.now_ns()
+        if self.timing is not None:
+            self.timing.step(now, t)
+        if self.supervisor.state(t, q, qd, now):
             self.get_logger().info("states arriving again")
         if self.supervisor.latest_setpoint is None:
             return  # nothing to track yet: no command (the plant brakes)
@@ -236,6 +247,8 @@ class ControllerNode(GraphNode):
             log.info(f"back to the setpoints over {recover_s:g} s")
         t, tau = step.stamp_ns, step.command(self.core)
         self.pub_command(joint_state(t, effort=tau))
+        if self.timing is not None:
+            self.timing.answer(t, self.now_ns())
         self.pub_gains(joint_state(t, position=self.core.gain_scale, velocity=self.core.alpha))
 
     # --- intruders ------------------------------------------------------------------
@@ -292,6 +305,8 @@ class ControllerNode(GraphNode):
         at the node clock in real time."""
         now = t if self.is_lockstep else self.now_ns()
         levels = self.status.levels(now)
+        if self.timing is not None:
+            levels = (*levels, self.timing.level())
         if not self.schedule.due(levels, self.supervisor.commands, event=event, poll=poll):
             return
         array = DiagnosticArray()
@@ -301,6 +316,10 @@ class ControllerNode(GraphNode):
             diagnostic_status(name, hardware_id, *status)
             for name, hardware_id, status in self.status.statuses(now, steady)
         ]
+        if self.timing is not None:
+            array.status.append(
+                diagnostic_status(TIMING_STATUS, "controller", *self.timing.status())
+            )
         self.pub_diag(array)
 
 

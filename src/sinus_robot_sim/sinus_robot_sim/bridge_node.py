@@ -114,19 +114,19 @@ class BridgeNode(GraphNode):
             JointState,
             contract.SERVO_JF.name,
             lambda msg, info: self.on_command(msg, sequence_number(info)),
-            contract.SERVO_JF.qos,
+            contract.SERVO_JF.input_qos(self.lockstep()),
         )
         self.create_subscription(
             JointState,
             contract.PLANT_MEASURED_JS.name,
             self.on_measured,
-            contract.PLANT_MEASURED_JS.qos,
+            contract.PLANT_MEASURED_JS.input_qos(self.lockstep()),
         )
         self.create_subscription(
             JointState,
             contract.MASTER_SETPOINT_JS.name,
             lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
-            contract.MASTER_SETPOINT_JS.qos,
+            contract.MASTER_SETPOINT_JS.input_qos(self.lockstep()),
         )
         self.get_logger().info(
             ready_text(config.scenario_file, faults, link_faults, config.seed, plant_file)

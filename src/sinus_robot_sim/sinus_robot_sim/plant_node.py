@@ -96,7 +96,7 @@ class PlantNode(GraphNode):
             JointState,
             contract.PLANT_SERVO_JF.name,
             lambda msg, info: self.on_command(msg, safety.sequence_number(info)),
-            contract.PLANT_SERVO_JF.qos,
+            contract.PLANT_SERVO_JF.input_qos(self.lockstep()),
         )
         # The controller's stream, as it reaches the bridge: only who sends it matters here.
         self.create_subscription(
@@ -105,7 +105,7 @@ class PlantNode(GraphNode):
             lambda _raw, info: self.on_watched(
                 contract.SERVO_JF.name, safety.sequence_number(info)
             ),
-            contract.SERVO_JF.qos,
+            contract.SERVO_JF.input_qos(self.lockstep()),
             raw=True,
         )
         self.create_service(Trigger, contract.PLANT_START_SERVICE, self.on_start)

@@ -69,7 +69,7 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +78,7 @@ import numpy.typing as npt
 
 from sinus_bringup.analysis.realtime import AnswerStats, answer_stats, percentile  # noqa: F401
 from sinus_bringup.reports.cells import cell
+from sinus_bringup.run.graph import LAYOUTS
 from sinus_fdi_observer.fuzzy_reference import ANTECEDENT_SAMPLES, skfuzzy_system
 
 FloatArray = npt.NDArray[np.float64]
@@ -88,20 +89,39 @@ RING_TOPIC = "/perf/ring_{index}"
 #: (test_fuzzy.py's tolerance for generic inputs: the engines' centroid discretisations
 #: differ by up to ~1e-5 of the range where a clip level meets no output sample).
 FUZZY_TOLERANCE = 5e-5
-SECTIONS = ("ring", "lockstep", "realtime", "core", "fuzzy", "batch")
+SECTIONS = ("ring", "lockstep", "realtime", "ftc", "core", "fuzzy", "batch")
 #: The FDI and FTC benchmarks' matrix, as the batch section runs it.
 BATCH_SCENARIOS = ("normal", "actuator", "sensor", "actuator_sensor")
 BATCH_CONTROLLERS = ("flc", "oflc", "adaptive")
 
+#: The real-time FTC check (issue 14): this scenario under the adaptive law.
+FTC_SCENARIO = "actuator_sensor"
+FTC_TIP_RATIO = 1.5  # real-time tip error mean / lock-step's, at most
+#: Real time holds at 500 Hz when on time >= this, latency p99 <= this, nothing lost.
+HOLD_ON_TIME, HOLD_P99_MS = 0.99, 2.0
+
 #: The headline figures (dotted paths into perf.json) and their targets (None: none).
 FIGURES: dict[str, tuple[str, float] | None] = {
     "ring_floor_steps_per_s": None,
-    "lockstep_steps_per_s": None,
-    "lockstep_ratio": (">=", 0.8),
-    "realtime.on_time_fraction": (">=", 0.995),
-    "realtime.latency_ms.p50": None,
-    "realtime.latency_ms.p99": ("<", 1.0),
-    "realtime.lost": ("==", 0),
+    "layouts.per-node.lockstep.steps_per_s": (">=", 500.0),
+    "layouts.per-node.lockstep.ratio": (">=", 0.8),
+    "layouts.composed.lockstep.steps_per_s": (">=", 2000.0),
+    "layouts.per-node.realtime.500.on_time_fraction": (">=", HOLD_ON_TIME),
+    "layouts.per-node.realtime.500.latency_ms.p99": ("<=", HOLD_P99_MS),
+    "layouts.per-node.realtime.500.lost": ("==", 0),
+    "layouts.composed.realtime.500.on_time_fraction": (">=", HOLD_ON_TIME),
+    "layouts.composed.realtime.500.latency_ms.p99": ("<=", HOLD_P99_MS),
+    "layouts.composed.realtime.500.lost": ("==", 0),
+    "layouts.composed.realtime.1000.on_time_fraction": (">=", 0.995),
+    "layouts.composed.realtime.1000.latency_ms.p99": ("<", 1.0),
+    "layouts.composed.realtime.1000.lost": ("==", 0),
+    "layouts.per-node.realtime.1000.on_time_fraction": None,
+    "layouts.per-node.ftc_check.tip_ratio": ("<=", FTC_TIP_RATIO),
+    "layouts.per-node.ftc_check.faults_as_lockstep": ("==", 1),
+    "layouts.composed.ftc_check.tip_ratio": ("<=", FTC_TIP_RATIO),
+    "layouts.composed.ftc_check.faults_as_lockstep": ("==", 1),
+    # issue 14 is resolved when this lists a layout
+    "realtime_500_holds_in": None,
     "core_step_us": ("<=", 50.0),
     "core.core_step_cpu_us": None,
     "fuzzy_speedup_vs_skfuzzy": (">=", 100.0),
@@ -445,16 +465,33 @@ def _cpu_report(run: Any) -> dict[str, dict[str, float | None]]:
 
 
 def _graph_run(
-    out: Path, mode: str, duration_s: float, rate_hz: float, controller: str, observer: str
+    out: Path,
+    mode: str,
+    duration_s: float,
+    rate_hz: float,
+    controller: str,
+    observer: str,
+    *,
+    layout: str = "per-node",
+    scenario: str = "normal",
+    seed: int = 0,
 ) -> tuple[Any, dict[str, Any]]:
-    """A quiet run of the normal scenario into `out` (emptied first): (the run, its summary)."""
+    """A quiet run into `out` (emptied first): (the run, its summary)."""
     from sinus_bringup.run.options import RunOptions
 
     if out.exists():
         shutil.rmtree(out)
-    # RunOptions(scenario, controller, duration_s, out, mode, observer, ...)
     opts = RunOptions(
-        "normal", controller, duration_s, out, mode, observer, rate_hz=rate_hz, quiet=True
+        scenario=scenario,
+        controller=controller,
+        duration_s=duration_s,
+        out=out,
+        mode=mode,
+        observer=observer,
+        seed=seed,
+        rate_hz=rate_hz,
+        quiet=True,
+        layout=layout,
     )
     run = _measured_run_class()(opts)
     summary = run.execute()
@@ -462,11 +499,19 @@ def _graph_run(
 
 
 def measure_lockstep(
-    out: Path, duration_s: float, *, controller: str, observer: str, rate_hz: float = 500.0
+    out: Path,
+    duration_s: float,
+    *,
+    controller: str,
+    observer: str,
+    rate_hz: float = 500.0,
+    layout: str = "per-node",
 ) -> dict[str, Any]:
     """The whole graph in lock-step; steps per second while stepping (see the module)."""
     load_before = _load()
-    run, summary = _graph_run(out, "lockstep", duration_s, rate_hz, controller, observer)
+    run, summary = _graph_run(
+        out, "lockstep", duration_s, rate_hz, controller, observer, layout=layout
+    )
     final = run.steps + 1
     rate = rate_from_progress(run.progress, final)
     method = "recorder progress counts while stepping"
@@ -484,6 +529,7 @@ def measure_lockstep(
         "observer": observer,
         "rate_hz": rate_hz,
         "duration_s": duration_s,
+        "layout": layout,
         "lost": summary["lost"],
         "tip_error_rms_mm": summary["tip_error_mm"]["rms"],
         "cpu": _cpu_report(run),
@@ -493,28 +539,23 @@ def measure_lockstep(
     }
 
 
-def _stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def read_receipts(bag: Path, topics: Iterable[str]) -> dict[str, dict[int, int]]:
-    """Per topic: header stamp [ns] -> the recorder's first receive (log) time [ns]."""
-    from sinus_bringup.record.bag_io import read_messages
-
-    out: dict[str, dict[int, int]] = {t: {} for t in topics}
-    for topic, log_ns, msg in read_messages(bag, list(out)):
-        out[topic].setdefault(_stamp_ns(msg.header.stamp), int(log_ns))
-    return out
-
-
 def measure_realtime(
-    out: Path, duration_s: float, rate_hz: float, *, controller: str, observer: str
+    out: Path,
+    duration_s: float,
+    rate_hz: float,
+    *,
+    controller: str,
+    observer: str,
+    layout: str = "per-node",
 ) -> dict[str, Any]:
     """The whole graph in real time; on-time answers, latency, losses, CPU (see module)."""
     load_before = _load()
-    run, summary = _graph_run(out, "realtime", duration_s, rate_hz, controller, observer)
+    run, summary = _graph_run(
+        out, "realtime", duration_s, rate_hz, controller, observer, layout=layout
+    )
     return {
         **summary["realtime"],
+        "layout": layout,
         "duration_s": duration_s,
         "controller": controller,
         "observer": observer,
@@ -526,6 +567,50 @@ def measure_realtime(
         "run": str(out),
         "load_1min_before": load_before,
         "load_1min_after": _load(),
+    }
+
+
+def _faults(summary: Mapping[str, Any]) -> list[tuple[str, str, str | None, str | None]]:
+    """Each injected fault of a run: (kind, joint, identified as, on joint)."""
+    return [
+        (f["kind"], f["joint"], f.get("identified_as"), f.get("identified_joint"))
+        for f in summary.get("faults", [])
+    ]
+
+
+def measure_ftc_check(
+    out: Path, duration_s: float, rate_hz: float, *, seed: int, layout: str
+) -> dict[str, Any]:
+    """The real-time FTC check: actuator_sensor under the adaptive law at `rate_hz`, in
+    real time and in lock-step with the same seed: the tip error means, their ratio
+    (target <= 1.5) and whether every fault was identified as in lock-step."""
+    common = ("adaptive", "ts_rflo")
+    _, lock = _graph_run(
+        out / "lockstep", "lockstep", duration_s, rate_hz, *common,
+        layout=layout, scenario=FTC_SCENARIO, seed=seed,
+    )  # fmt: skip
+    _, rt = _graph_run(
+        out / "realtime", "realtime", duration_s, rate_hz, *common,
+        layout=layout, scenario=FTC_SCENARIO, seed=seed,
+    )  # fmt: skip
+    lock_mm, rt_mm = lock["tip_error_mm"]["mean"], rt["tip_error_mm"]["mean"]
+    same = _faults(rt) == _faults(lock)
+    return {
+        "scenario": FTC_SCENARIO,
+        "controller": "adaptive",
+        "seed": seed,
+        "rate_hz": rate_hz,
+        "duration_s": duration_s,
+        "layout": layout,
+        "lockstep_tip_mean_mm": lock_mm,
+        "realtime_tip_mean_mm": rt_mm,
+        "tip_ratio": rt_mm / lock_mm if lock_mm else None,
+        "faults_lockstep": _faults(lock),
+        "faults_realtime": _faults(rt),
+        "faults_as_lockstep": same,
+        "realtime_on_time_fraction": rt["realtime"]["on_time_fraction"],
+        "realtime_lost": rt["lost"],
+        "passed": bool(same and lock_mm and rt_mm / lock_mm <= FTC_TIP_RATIO),
     }
 
 
@@ -693,36 +778,62 @@ def _graph_lines(report: Mapping[str, Any]) -> list[str]:
             f"{ring['processes']} processes, {ring['executor']} executor (the nodes'; "
             f"{others or 'no other measured'}); load {_fmt(ring['load_1min_before'])}",
         ]
-    lock = report.get("lockstep")
+    for layout, section in report.get("layouts", {}).items():
+        lines += _layout_lines(layout, section)
+    holds = report.get("realtime_500_holds_in")
+    if holds is not None:
+        lines += [
+            "",
+            "Real time at 500 Hz holds (on time >= 0.99, p99 <= 2 ms, 0 lost, the FTC "
+            f"check passed) in: {', '.join(holds) if holds else 'no layout'}",
+        ]
+    return lines
+
+
+def _layout_lines(layout: str, section: Mapping[str, Any]) -> list[str]:
+    """perf.md's lines of one process layout: lock-step, real time, FTC check, CPU."""
+    lines = ["", f"Layout {layout}:", ""]
+    lock = section.get("lockstep")
     if lock:
         lines += [
             f"- lock-step ({lock['controller']}, {lock['observer']}): "
-            f"{_fmt(lock['steps_per_s'])} steps/s ({lock['steps']} steps, "
-            f"{_fmt(lock['stepping_wall_s'])} s stepping; {lock['method']}); lost "
-            f"{lock['lost']}; load {_fmt(lock['load_1min_before'])}",
+            f"{_fmt(lock['steps_per_s'])} steps/s, {_fmt(lock['ratio'])} of the ring floor "
+            f"({lock['steps']} steps, {_fmt(lock['stepping_wall_s'])} s stepping; "
+            f"{lock['method']}); lost {lock['lost']}; load {_fmt(lock['load_1min_before'])}",
         ]
-    rt = report.get("realtime")
-    if rt:
+    for rt in section.get("realtime", {}).values():
         lat, smp = rt["latency_ms"], rt["from_sample"]["latency_ms"]
         lines += [
             f"- real time at {_fmt(rt['rate_hz'])} Hz for {_fmt(rt['duration_s'])} s: "
             f"{rt['states']} states, {rt['answered']} answered, {rt['on_time']} on time "
             f"({_fmt(rt['on_time_fraction'])}); latency p50 {_fmt(lat['p50'])} ms, p99 "
-            f"{_fmt(lat['p99'])} ms, max {_fmt(lat['max'])} ms ({rt['latency_measured']}); "
-            f"from the plant's sample: on time {_fmt(rt['from_sample']['on_time_fraction'])}, "
-            f"p50 {_fmt(smp['p50'])} ms, p99 {_fmt(smp['p99'])} ms; plant "
-            f"{_fmt(rt['plant']['steps_per_s'])} steps/s; lost {rt['lost']} of "
-            f"{rt['messages']}; load {_fmt(rt['load_1min_before'])}",
+            f"{_fmt(lat['p99'])} ms, max {_fmt(lat['max'])} ms; from the plant's sample: "
+            f"on time {_fmt(rt['from_sample']['on_time_fraction'])}, p50 {_fmt(smp['p50'])} "
+            f"ms, p99 {_fmt(smp['p99'])} ms; plant {_fmt(rt['plant']['steps_per_s'])} "
+            f"steps/s; lost {rt['lost']} of {rt['messages']}; tip error rms "
+            f"{_fmt(rt['tip_error_rms_mm'])} mm; load {_fmt(rt['load_1min_before'])}",
         ]
-    for key, title in (("lockstep", "lock-step"), ("realtime", "real time")):
-        section = report.get(key)
-        if section and section.get("cpu"):
+    ftc = section.get("ftc_check")
+    if ftc:
+        lines += [
+            f"- real-time FTC check ({ftc['scenario']}, adaptive, seed {ftc['seed']}, "
+            f"{_fmt(ftc['rate_hz'])} Hz, {_fmt(ftc['duration_s'])} s): tip error mean "
+            f"{_fmt(ftc['realtime_tip_mean_mm'])} mm in real time against "
+            f"{_fmt(ftc['lockstep_tip_mean_mm'])} mm in lock-step (x{_fmt(ftc['tip_ratio'])}, "
+            f"at most x{FTC_TIP_RATIO:g}); faults identified as in lock-step: "
+            f"{ftc['faults_as_lockstep']}; {'passed' if ftc['passed'] else 'failed'}",
+        ]
+    runs = [("lock-step", lock)] + [
+        (f"real time {_fmt(rt['rate_hz'])} Hz", rt) for rt in section.get("realtime", {}).values()
+    ]
+    for title, run in runs:
+        if run and run.get("cpu"):
             lines += ["", f"CPU per process, {title} (share of one core over the run):", ""]
             lines += [
                 "| process | CPU s (run) | share | CPU s (total) |",
                 "| --- | --- | --- | --- |",
             ]
-            for name, cpu in section["cpu"].items():
+            for name, cpu in run["cpu"].items():
                 lines.append(
                     f"| {name} | {_fmt(cpu['cpu_s_run'])} | {_fmt(cpu['cpu_fraction_run'])} "
                     f"| {_fmt(cpu['cpu_s_total'])} |"
@@ -882,7 +993,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--realtime-duration", type=float, default=20.0, help="seconds of real time (default 20)"
     )
-    parser.add_argument("--realtime-rate", type=float, default=1000.0, help="[Hz] (default 1000)")
+    parser.add_argument(
+        "--realtime-rates",
+        type=float,
+        nargs="+",
+        default=[500.0, 1000.0],
+        help="[Hz] (default 500 1000)",
+    )
+    parser.add_argument(
+        "--layouts",
+        nargs="+",
+        default=list(LAYOUTS),
+        choices=tuple(LAYOUTS),
+        help="process layouts to measure the graph in (default: all)",
+    )
+    parser.add_argument(
+        "--ftc-duration", type=float, default=10.0, help="simulated s of the FTC check"
+    )
+    parser.add_argument("--ftc-seed", type=int, default=5, help="seed of the FTC check")
     parser.add_argument("--core-steps", type=int, default=3000, help="in-process steps")
     parser.add_argument("--fuzzy-calls", type=int, default=2000, help="our evaluations per kind")
     parser.add_argument(
@@ -907,38 +1035,66 @@ def _say(text: str) -> None:
 
 
 def _measure_graph(args: argparse.Namespace, report: dict[str, Any]) -> None:
-    """Sections 1-3 of `benchmark_perf` into `report`: the ring floor, the graph."""
+    """Sections 1-3 of `benchmark_perf` into `report`: the ring floor, then per layout
+    the graph in lock-step, in real time at each rate, and the real-time FTC check."""
     out: Path = args.out
     skip = set(args.skip)
     if "ring" not in skip:
-        # The floor with the executor the graph's nodes spin, and with the other one.
+        # The floor with the executor the graph's nodes spin, and with the others.
         for kind in _executors():
             _say(f"ring of {RING_SIZE} processes, {args.ring_laps} laps, {kind} executor")
             ring = measure_ring(out / "runs" / f"ring_{kind}", args.ring_laps, kind)
             report.setdefault("ring", ring)
             report.setdefault("ring_by_executor", {})[kind] = ring["laps_per_s"]
         report["ring_floor_steps_per_s"] = report["ring"]["laps_per_s"]
-    if "lockstep" not in skip:
-        _say(f"lock-step graph, {args.lockstep_duration:g} s simulated")
-        report["lockstep"] = measure_lockstep(
-            out / "runs" / "lockstep",
-            args.lockstep_duration,
-            controller=args.controller,
-            observer=args.observer,
-        )
-        report["lockstep_steps_per_s"] = report["lockstep"]["steps_per_s"]
-        floor = report.get("ring_floor_steps_per_s")
-        rate = report["lockstep_steps_per_s"]
-        report["lockstep_ratio"] = rate / floor if floor and rate else None
-    if "realtime" not in skip:
-        _say(f"real-time graph at {args.realtime_rate:g} Hz, {args.realtime_duration:g} s")
-        report["realtime"] = measure_realtime(
-            out / "runs" / "realtime",
-            args.realtime_duration,
-            args.realtime_rate,
-            controller=args.controller,
-            observer=args.observer,
-        )
+    floor = report.get("ring_floor_steps_per_s")
+    common = {"controller": args.controller, "observer": args.observer}
+    for layout in args.layouts:
+        runs = out / "runs" / layout
+        section: dict[str, Any] = report.setdefault("layouts", {}).setdefault(layout, {})
+        if "lockstep" not in skip:
+            _say(f"[{layout}] lock-step graph, {args.lockstep_duration:g} s simulated")
+            lock = measure_lockstep(
+                runs / "lockstep", args.lockstep_duration, layout=layout, **common
+            )
+            rate = lock["steps_per_s"]
+            lock["ratio"] = rate / floor if floor and rate else None
+            section["lockstep"] = lock
+        if "realtime" not in skip:
+            for hz in args.realtime_rates:
+                _say(f"[{layout}] real-time graph at {hz:g} Hz, {args.realtime_duration:g} s")
+                section.setdefault("realtime", {})[f"{hz:g}"] = measure_realtime(
+                    runs / f"realtime_{hz:g}", args.realtime_duration, hz, layout=layout, **common
+                )
+        if "ftc" not in skip:
+            _say(f"[{layout}] real-time FTC check at 500 Hz, {args.ftc_duration:g} s")
+            section["ftc_check"] = measure_ftc_check(
+                runs / "ftc", args.ftc_duration, 500.0, seed=args.ftc_seed, layout=layout
+            )
+    layouts = report.get("layouts", {})
+    if "per-node" in layouts and "lockstep" in layouts["per-node"]:  # the former headline
+        report["lockstep_steps_per_s"] = layouts["per-node"]["lockstep"]["steps_per_s"]
+        report["lockstep_ratio"] = layouts["per-node"]["lockstep"]["ratio"]
+    report["realtime_500_holds_in"] = [
+        layout for layout, section in layouts.items() if realtime_holds(section)
+    ]
+
+
+def realtime_holds(section: Mapping[str, Any]) -> bool:
+    """Issue 14's "resolved": in this layout real time at 500 Hz is on time (>= 0.99),
+    its latency p99 <= 2 ms, nothing was lost, and the real-time FTC check passed."""
+    rt = section.get("realtime", {}).get("500")
+    ftc = section.get("ftc_check")
+    if not rt or not ftc:
+        return False
+    p99 = rt["latency_ms"]["p99"]
+    return bool(
+        rt["on_time_fraction"] >= HOLD_ON_TIME
+        and p99 is not None
+        and p99 <= HOLD_P99_MS
+        and rt["lost"] == 0
+        and ftc["passed"]
+    )
 
 
 def _measure_cores(args: argparse.Namespace, report: dict[str, Any]) -> None:
@@ -972,7 +1128,7 @@ def benchmark_perf(args: argparse.Namespace) -> int:
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
-    if args.lockstep_duration <= 0 or args.realtime_duration <= 0:
+    if min(args.lockstep_duration, args.realtime_duration, args.ftc_duration) <= 0:
         print("error: durations must be positive", file=sys.stderr)
         return 2
     out: Path = args.out
