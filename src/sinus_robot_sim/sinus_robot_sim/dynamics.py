@@ -83,6 +83,10 @@ def _vector_solver() -> Callable[[FloatArray, FloatArray], FloatArray]:
 
 _solve_vector = _vector_solver()
 
+# SlavePlant.step's delta when none is given (x - 0.0 is x: a zero delta is no delta).
+_NO_DELTA = np.zeros(N_JOINTS)
+_NO_DELTA.flags.writeable = False
+
 # Below this argument the closed forms of the arc functions lose digits to cancellation;
 # their Taylor series are used instead (truncation error < 1e-12 there).
 _SERIES_BELOW = 0.05
@@ -613,6 +617,9 @@ class SlavePlant:
     semi-implicit Euler with the damping implicit, so any damping is stable); elastic and
     gravity forces still act, so the braked module creeps at (backbone moment / damping),
     a few mrad/s.
+
+    A step runs compiled (``plant_kernel.plant_step``, the same formulas as
+    ``_eq3_terms`` and ``_force_coefficients``, which stay the numpy reference).
     """
 
     def __init__(
@@ -635,12 +642,19 @@ class SlavePlant:
                 f"[{params.limits.lower.tolist()}, {params.limits.upper.tolist()}]"
             )
         qd = np.zeros(N_JOINTS) if qd0 is None else _vector(qd0, "qd0").copy()
+        # Imported here, not with the module: the compiled step (numba, its cache) is for
+        # the processes that run a plant, not for every user of the model functions.
+        from sinus_robot_sim.plant_kernel import STATE_SIZE, pack_plant, plant_step
+
         self._params = params
+        self._packed = pack_plant(params)
+        self._kernel = plant_step
         self._substeps = substeps
-        self._q = params.limits.clip(q)
-        self._qd = qd
+        # q, qd and the applied torque, which the kernel updates in place.
+        self._state = np.zeros(STATE_SIZE)
+        self._state[:N_JOINTS] = params.limits.clip(q)
+        self._state[N_JOINTS : 2 * N_JOINTS] = qd
         self._t = float(t0)
-        self._applied_torque = np.zeros(N_JOINTS)
 
     @property
     def params(self) -> PlantParams:
@@ -650,12 +664,12 @@ class SlavePlant:
     @property
     def q(self) -> FloatArray:
         """Joint positions (4,) [m, rad, rad, rad], a copy."""
-        return self._q.copy()
+        return self._state[:N_JOINTS].copy()
 
     @property
     def qd(self) -> FloatArray:
         """Joint velocities (4,) [m/s, rad/s, ...], a copy."""
-        return self._qd.copy()
+        return self._state[N_JOINTS : 2 * N_JOINTS].copy()
 
     @property
     def t(self) -> float:
@@ -665,7 +679,7 @@ class SlavePlant:
     @property
     def applied_torque(self) -> FloatArray:
         """Motor torques (4,) [N*m] applied in the last step, after clipping and braking."""
-        return self._applied_torque.copy()
+        return self._state[2 * N_JOINTS :].copy()
 
     def step(
         self,
@@ -680,59 +694,27 @@ class SlavePlant:
         ``delta`` (4,) adds faults/uncertainties as generalized forces (eq. 3), held
         constant over the step.
         """
-        tau_v = _vector(tau, "tau")
+        tau_v = np.asarray(tau, dtype=np.float64)
+        delta_v = _NO_DELTA if delta is None else np.asarray(delta, dtype=np.float64)
+        # The whole period, compiled: clipping or the brake, the substeps, the stops. The
+        # kernel refuses a non-finite tau or delta (leaving the state alone); the checks'
+        # errors are raised below, in the order and words of _vector.
+        if not (
+            tau_v.shape == delta_v.shape == (N_JOINTS,)
+            and math.isfinite(dt)
+            and dt > 0.0
+            and self._kernel(
+                self._packed, self._state, tau_v, delta_v, float(dt), self._substeps, bool(brake)
+            )
+        ):
+            self._refuse(tau, dt, delta)
+        self._t += dt
+
+    @staticmethod
+    def _refuse(tau: npt.ArrayLike, dt: float, delta: npt.ArrayLike | None) -> None:
+        _vector(tau, "tau")
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt}")
-        delta_v = None if delta is None else _vector(delta, "delta")
-        p = self._params
-        # A braked drive ignores the command; otherwise the motors saturate at their limit.
-        applied = np.zeros(N_JOINTS) if brake else np.clip(tau_v, -p.torque_limit, p.torque_limit)
-        h = dt / self._substeps
-        half, sixth = 0.5 * h, h / 6.0
-        q, qd = self._q, self._qd
-        lower, upper = p.limits.lower, p.limits.upper
-        for _ in range(self._substeps):
-            if brake:
-                q, qd = self._braked_substep(
-                    q, qd, np.zeros(N_JOINTS) if delta_v is None else delta_v, h
-                )
-            else:
-                k1q, k1v = qd, self._qdd(q, qd, applied, delta_v)
-                q2, v2 = q + half * k1q, qd + half * k1v
-                k2q, k2v = v2, self._qdd(q2, v2, applied, delta_v)
-                q3, v3 = q + half * k2q, qd + half * k2v
-                k3q, k3v = v3, self._qdd(q3, v3, applied, delta_v)
-                q4, v4 = q + h * k3q, qd + h * k3v
-                k4q, k4v = v4, self._qdd(q4, v4, applied, delta_v)
-                q = q + sixth * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-                qd = qd + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-            # Inelastic stops: back onto the limit, no velocity into it.
-            below, above = q < lower, q > upper
-            if below.any() or above.any():
-                q = np.clip(q, lower, upper)
-                qd = np.where(below, np.maximum(qd, 0.0), np.where(above, np.minimum(qd, 0.0), qd))
-        self._q, self._qd = q, qd
-        self._t += dt
-        self._applied_torque = applied
-
-    def _braked_substep(
-        self, q: FloatArray, qd: FloatArray, delta: FloatArray, h: float
-    ) -> tuple[FloatArray, FloatArray]:
-        # The brake's damping B is far stiffer than RK4 could take at this substep, so a
-        # braked substep is semi-implicit Euler with B implicit: (I + h B) qd+ = I qd + h f,
-        # f the other forces of eq. 3 (no motor torque), then q+ = q + h qd+. The braked
-        # module then creeps at f / B, as a real damped drive does, whatever B.
-        inertia, velocity, gravity = _eq3_terms(q, qd, self._params)
-        damped = inertia + h * np.diag(self._params.brake_damping)
-        rhs = inertia @ qd - h * (velocity + gravity + delta)
-        qd_next = np.linalg.solve(damped, rhs).astype(np.float64, copy=False)
-        return q + h * qd_next, qd_next
-
-    def _qdd(
-        self, q: FloatArray, qd: FloatArray, tau: FloatArray, delta: FloatArray | None
-    ) -> FloatArray:
-        p = self._params
-        force = _force_coefficients(float(q[2]), p) @ tau
-        if delta is not None:  # (x - 0.0 is x: no delta is a zero delta, bit for bit)
-            force = force - delta
-        return _acceleration(q, qd, force, p)
+        if delta is not None:
+            _vector(delta, "delta")
+        raise AssertionError("a step refused without a reason")  # pragma: no cover
