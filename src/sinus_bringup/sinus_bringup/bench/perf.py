@@ -104,6 +104,7 @@ FIGURES: dict[str, tuple[str, float] | None] = {
     "realtime.lost": ("==", 0),
     "core_step_us": ("<=", 50.0),
     "core.core_step_cpu_us": None,
+    "plant_step_us": ("<=", 100.0),
     "fuzzy_speedup_vs_skfuzzy": (">=", 100.0),
     "fuzzy.single.speedup": None,
     "batch.batch_matrix_wall_s": ("<=", 60.0),
@@ -649,6 +650,39 @@ def measure_core(steps: int, *, seed: int = 0, rate_hz: float = 500.0) -> dict[s
     }
 
 
+def measure_plant(steps: int, *, seed: int = 0, dt: float = 0.002) -> dict[str, Any]:
+    """Cost of one SlavePlant.step (the default plant: 10 RK4 substeps of a 2 ms period).
+
+    The seeded slave of `seed` (the node's defaults) under torques redrawn every step,
+    uniform within half the controller's saturation, so it moves as in a run; 200 steps
+    of warm-up, then `steps` timed, each alone (wall and this thread's CPU time).
+    """
+    from sinus_robot_sim.dynamics import load_plant_params
+    from sinus_robot_sim.slave import DEFAULT_SUBSTEPS, default_plant_path, seeded_slave
+
+    load_before = _load()
+    plant, _ = seeded_slave(load_plant_params(default_plant_path()), seed)
+    rng = np.random.default_rng([seed, 0x57E9])
+    torques = rng.uniform(-0.5, 0.5, (200 + steps, 4)) * plant.params.max_torque
+    wall_ns, cpu_ns = [], []
+    for k, tau in enumerate(torques):
+        wall0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
+        plant.step(tau, dt)
+        cpu, wall = time.thread_time_ns() - cpu0, time.perf_counter_ns() - wall0
+        if k >= 200:
+            wall_ns.append(wall)
+            cpu_ns.append(cpu)
+    return {
+        "plant_step_us": float(np.median(wall_ns)) * 1e-3,
+        "plant_step_us_p90": float(np.percentile(wall_ns, 90)) * 1e-3,
+        "plant_step_cpu_us": float(np.median(cpu_ns)) * 1e-3,
+        "steps": steps,
+        "substeps": DEFAULT_SUBSTEPS,
+        "load_1min_before": load_before,
+        "load_1min_after": _load(),
+    }
+
+
 def _skfuzzy_table4(system: Any) -> Any:
     """Table 4 built with skfuzzy.control (the reference of test_fuzzy.py)."""
     from skfuzzy import control as ctrl
@@ -820,6 +854,14 @@ def _core_lines(report: Mapping[str, Any]) -> list[str]:
             f"{_fmt(core['observer_step_us'])} + controller {_fmt(core['controller_step_us'])}; "
             f"p90 {_fmt(core['core_step_us_p90'])}) over {core['steps']} steps; load "
             f"{_fmt(core['load_1min_before'])}"
+        )
+    plant = report.get("plant")
+    if plant:
+        lines.append(
+            f"- plant step (SlavePlant.step, {plant['substeps']} RK4 substeps): "
+            f"{_fmt(plant['plant_step_us'])} us median, p90 {_fmt(plant['plant_step_us_p90'])}, "
+            f"CPU {_fmt(plant['plant_step_cpu_us'])} us, over {plant['steps']} steps; load "
+            f"{_fmt(plant['load_1min_before'])}"
         )
     fz = report.get("fuzzy")
     if fz and "error" not in fz:
@@ -1028,6 +1070,9 @@ def _measure_cores(args: argparse.Namespace, report: dict[str, Any]) -> None:
         _say(f"core step, {args.core_steps} steps in-process")
         report["core"] = measure_core(args.core_steps)
         report["core_step_us"] = report["core"]["core_step_us"]
+        _say(f"plant step, {args.core_steps} steps in-process")
+        report["plant"] = measure_plant(args.core_steps)
+        report["plant_step_us"] = report["plant"]["plant_step_us"]
     if "fuzzy" not in skip:
         _say(f"fuzzy engine against scikit-fuzzy, {args.fuzzy_calls} calls")
         report["fuzzy"] = measure_fuzzy(args.fuzzy_calls, args.fuzzy_calls, args.skfuzzy_calls)
