@@ -10,7 +10,7 @@ pivoting, and numpy's matrix-vector products and tanh), by a few units in the la
 ``test/test_plant_kernel.py`` holds it to the numpy RK4.
 
 A numpy step spends ~25 us of call overhead on each of its ~40 model evaluations a
-period; compiled, the period costs ~10 us. The plant node and the batch engine both step
+period; compiled, the period costs ~12 us. The plant node and the batch engine both step
 through here, so they stay bit-identical to each other.
 
 The parameters travel as one float64 vector (`pack_plant`, built once per plant; the
@@ -265,7 +265,10 @@ def plant_step(
     a1, a2, a3, a4 = work[6], work[7], work[8], work[9]
     for _ in range(substeps):
         if brake:
-            # (I + h B) qd+ = I qd - h (N + G + delta), then q+ = q + h qd+.
+            # The brake's damping B is far stiffer than RK4 could take at this substep, so
+            # a braked substep is semi-implicit Euler with B implicit:
+            # (I + h B) qd+ = I qd - h (N + G + delta), then q+ = q + h qd+. The braked
+            # module then creeps at (N + G) / B, as a real damped drive does, whatever B.
             _eq3_terms(prm, q, qd, inertia, velocity, gravity)
             for i in range(4):
                 momentum = 0.0
