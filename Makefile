@@ -33,6 +33,8 @@ $(STAMPS)/build: $(STAMPS)/venv $(SRC_FILES) colcon.meta
 	@set +u; [ -z "$(ROS_SYSTEM)" ] || source $(ROS_SYSTEM); source $(VENV)/bin/activate; \
 	  colcon --log-base log build --symlink-install --base-paths src --event-handlers console_direct- > log/colcon-build.txt 2>&1 \
 	  || { cat log/colcon-build.txt; exit 1; }
+	@# numba compiles the kernels once into build/numba_cache; nodes then load them
+	./env.sh python -c "import sinus_robot_sim.plant_kernel"
 	@touch $@
 
 build: log $(STAMPS)/build
@@ -66,9 +68,10 @@ bench: build
 	./env.sh python -m sinus_bringup.benchmark fdi --out bags/bench/fdi
 	./env.sh python -m sinus_bringup.benchmark ftc --out bags/bench/ftc
 
-# Speed (issue 6): the five-process DDS ring floor, the graph in lock-step and in real
-# time at 1 kHz, the cores' step cost, the fuzzy engine against scikit-fuzzy. Takes a few
-# minutes; the figures depend on the machine's load (perf.json records it).
+# Speed (issues 6, 14): the five-process DDS ring floor; per process layout the graph in
+# lock-step, in real time at 500 Hz and 1 kHz, and the real-time FTC check; the cores' and
+# the plant's step cost, the fuzzy engine against scikit-fuzzy, the batch matrix. About
+# 15 minutes; the figures depend on the machine's load (perf.json records it).
 bench-perf: build
 	./env.sh python -m sinus_bringup.benchmark perf --out bags/bench/perf
 
