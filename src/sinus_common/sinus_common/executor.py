@@ -12,9 +12,10 @@ the intruder guards of plant, bridge and controller need) makes it fail with
 `StaticExecutor` does what those nodes need with rclpy's own wait set: the entities of
 its nodes are listed once (again only when a node's entity count changes), each
 wake-up re-adds their handles to the same wait set, waits with rcl's own timeout, and
-runs every ready callback in the order timers, subscriptions, services, events, as
-rclpy does: timers first, then each ready subscription's message (with its info when
-the callback takes it), services with their response sent. One thread, one callback at
+runs every ready callback in the order timers, subscriptions, services, events (these
+waited on every EVENTS_PERIOD_S only), as rclpy does: timers first, then each ready
+subscription's message (with its info when the callback takes it), services with their
+response sent. One thread, one callback at
 a time, like the single-threaded executor; callbacks are plain functions (no
 coroutines), as every node of this workspace's are.
 
@@ -25,6 +26,7 @@ behaviour the nodes rely on.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -32,6 +34,9 @@ from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.utilities import get_default_context
+
+#: How often the QoS event handlers are waited on [s].
+EVENTS_PERIOD_S = 0.1
 
 
 class StaticExecutor:
@@ -49,6 +54,7 @@ class StaticExecutor:
         self._guards: list[Any] = []
         self._waitables: list[Any] = []
         self._shutdown = False
+        self._next_events = 0.0
         self.callbacks = 0  # how many callbacks ran (tests, drains)
 
     # --- the rclpy executor API the workspace uses --------------------------------------
@@ -95,12 +101,19 @@ class StaticExecutor:
             ws.add_timer(handle)
         for handle in self._service_handles:
             ws.add_service(handle)
-        for waitable in self._waitables:
-            waitable.add_to_wait_set(ws)
+        # The QoS events (incompatible QoS, lost messages: warnings) are waited on every
+        # EVENTS_PERIOD_S only: a dozen Python calls per entity and wake-up otherwise,
+        # for events that rmw keeps pending until they are taken.
+        now = time.monotonic()
+        with_events = now >= self._next_events
+        if with_events:
+            self._next_events = now + EVENTS_PERIOD_S
+            for waitable in self._waitables:
+                waitable.add_to_wait_set(ws)
         ws.wait(-1 if timeout_sec is None else max(0, round(timeout_sec * 1e9)))
         if self._shutdown or not self._context.ok():
             return
-        self._run_ready(ws)
+        self._run_ready(ws, with_events)
 
     def spin(self) -> None:
         while not self._shutdown and self._context.ok():
@@ -164,7 +177,7 @@ class StaticExecutor:
         )
         self._signature = signature
 
-    def _run_ready(self, ws: Any) -> None:
+    def _run_ready(self, ws: Any, with_events: bool) -> None:
         timers_ready = ws.get_ready_entities("timer")
         for pointer in timers_ready:
             timer = self._timers.get(pointer)
@@ -201,7 +214,7 @@ class StaticExecutor:
             if guard is not self._guard and guard.callback and guard.handle.pointer in guards_ready:
                 guard.callback()
                 self.callbacks += 1
-        for waitable in self._waitables:
+        for waitable in self._waitables if with_events else ():
             if waitable.is_ready(ws):
                 data = waitable.take_data()
                 coroutine = waitable.execute(data)
