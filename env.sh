@@ -22,6 +22,7 @@ source "$here/install/setup.bash"
 # Log files of nodes go beside the workspace, not into $HOME.
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$here/log/ros}"
 export SINUS_WS="$here"
+export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-$here/build/numba_cache}"
 # Faster DDS discovery (a participant announcement every 0.25 s instead of 3 s): new
 # nodes, intruders included, are matched and named within a fraction of a second.
 # An explicit choice of the caller is kept.

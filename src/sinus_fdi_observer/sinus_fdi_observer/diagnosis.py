@@ -39,6 +39,13 @@ import numpy as np
 import numpy.typing as npt
 
 from sinus_common.joints import JOINT_NAMES, N_JOINTS
+from sinus_fdi_observer.kernels import (
+    adapt_thresholds,
+    after_decision,
+    bank_front,
+    channels,
+    torque_inputs,
+)
 from sinus_fdi_observer.observers import (
     OBSERVERS,
     ModelObserver,
@@ -47,15 +54,12 @@ from sinus_fdi_observer.observers import (
     ObserverOutput,
     OutputCorrector,
     StateSpaceModel,
-    step_together,
 )
 from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
-#: ndarray.sum's reduction without its wrapper (the same sums, the same bits).
-_sum = np.add.reduce
 FLAG_TORQUE, FLAG_COMMAND, FLAG_SENSOR = 1, 2, 4
 PATTERNS = {
     FLAG_TORQUE | FLAG_COMMAND: ("actuator", ""),
@@ -101,16 +105,22 @@ class _Adaptive:
 
     def adapt(self, magnitude: FloatArray, frozen: npt.NDArray[np.bool_]) -> None:
         """One step of every channel held: `magnitude` shaped as `minimum`, `frozen` per
-        joint (4,)."""
-        self.integral, self.err_prev, self.env = _adapted(
-            self.shape,
-            self.dt,
-            self.minimum,
-            self.env,
-            self.integral,
-            self.err_prev,
-            magnitude,
-            frozen,
+        joint (4,). Compiled (`kernels.adapt_thresholds`, the arrays updated in place)."""
+        sh = self.shape
+        rows = (self.minimum, self.env, self.integral, self.err_prev)
+        minimum, env, integral, err_prev = (np.atleast_2d(a) for a in rows)
+        adapt_thresholds(
+            minimum,
+            env,
+            integral,
+            err_prev,
+            np.ascontiguousarray(np.atleast_2d(magnitude), dtype=np.float64),
+            np.ascontiguousarray(frozen, dtype=np.bool_),
+            float(self.dt),
+            float(sh.slew),
+            float(sh.lam),
+            (sh.lam / 2.0) ** 2,
+            float(sh.cap),
         )
 
 
@@ -128,24 +138,6 @@ class ThresholdBank(_Adaptive):
         self.env: FloatArray = np.zeros_like(self.minimum)
         self.integral: FloatArray = np.zeros_like(self.minimum)
         self.err_prev: FloatArray = np.zeros_like(self.minimum)
-
-
-def _adapted(
-    sh: ThresholdShape,
-    dt: float,
-    minimum: FloatArray,
-    env: FloatArray,
-    integral: FloatArray,
-    err_prev: FloatArray,
-    magnitude: FloatArray,
-    frozen: npt.NDArray[np.bool_],
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One step of eq. 30's adaptation, elementwise: the new (integral, err_prev, env)."""
-    err = magnitude / minimum - env
-    integral = np.where(frozen, integral, integral + err * dt)
-    s = sh.lam * err + (sh.lam / 2.0) ** 2 * integral + (err - err_prev) / dt
-    moved = env + dt * sh.slew * np.sign(s)
-    return integral, err, np.where(frozen, env, np.minimum(np.maximum(moved, 0.0), sh.cap))
 
 
 def _row_property(name: str) -> property:
@@ -335,7 +327,10 @@ class DiagnosisCore:
             and self.obs_u.steps_with(self.obs_tau)
         )
         self.verdicts = [JointVerdict() for _ in JOINT_NAMES]
-        self.torque_window: deque[FloatArray] = deque(maxlen=max(1, config.torque_filter_steps))
+        # The torque channel's moving average: the last torque_filter_steps values of
+        # tau_sensor - u, a ring of rows, and [rows held, next row].
+        self.torque_window = np.zeros((max(1, config.torque_filter_steps), N_JOINTS))
+        self.torque_window_state = np.zeros(2, dtype=np.int64)
         # (stamp, O_tau state, O_tau fault, torque sensor, reading, O_u fault) per step.
         self.history: deque[
             tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -352,14 +347,24 @@ class DiagnosisCore:
         # the torque jump itself.
         gain = getattr(model, "input_gain", None)
         self.input_gain = np.abs(gain()) if callable(gain) else np.ones(N_JOINTS)
+        self.input_gain = np.ascontiguousarray(self.input_gain, dtype=np.float64)
         self.torque_jump = np.zeros(N_JOINTS)
-        self._jump_decay = np.exp(-config.dt / config.input_memory_s)  # per step
-        self.tau_prev: FloatArray | None = None
+        self._jump_decay = float(np.exp(-config.dt / config.input_memory_s))  # per step
+        # the last step's torque sensor reading and raw torque channel (once stepped)
+        self.has_previous = False
+        self.tau_prev = np.zeros(N_JOINTS)
+        self.raw_torque_prev = np.zeros(N_JOINTS)
         self.torque_event_ns = np.full(N_JOINTS, -(2**62), dtype=np.int64)
         self.torque_flag_prev = np.zeros(N_JOINTS, dtype=bool)
         self.flags_prev = np.zeros(N_JOINTS, dtype=np.int64)
         self.reading_jump = np.zeros(N_JOINTS, dtype=bool)
-        self.raw_torque_prev: FloatArray | None = None
+        # what follows from the verdicts, kept up to date by the decision
+        # (`_verdicts_changed`)
+        self.frozen = np.zeros(N_JOINTS, dtype=bool)
+        self.encoder_out = np.zeros(N_JOINTS, dtype=bool)
+        self._any_error = False
+        self._snapshot: list[JointVerdict] | None = None
+        self._no_offset = np.zeros(N_JOINTS)
 
     @property
     def baseline_u(self) -> FloatArray:
@@ -387,59 +392,176 @@ class DiagnosisCore:
     def step(
         self, t_ns: int, y: FloatArray, v: FloatArray, tau_sensor: FloatArray, u_prev: FloatArray
     ) -> DiagnosisStep:
-        """Measurement (y, v, tau_sensor) stamped t_ns; u_prev: the command that led to it."""
+        """Measurement (y, v, tau_sensor) stamped t_ns; u_prev: the command that led to it.
+
+        The arithmetic is compiled (`kernels`: `torque_inputs` before the observers,
+        `channels` after them, `after_decision` after the decision); the decision and
+        the bookkeeping of verdicts are Python.
+        """
         cfg = self.config
-        y = np.asarray(y, float)
-        v = np.asarray(v, float)
-        tau_sensor = np.asarray(tau_sensor, float)
-        u_prev = np.asarray(u_prev, float)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        tau_sensor = np.array(tau_sensor, dtype=np.float64)  # a copy: the history keeps it
+        u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if not self.started:
             self.start(y, v, u_prev)
-        self.torque_window.append(tau_sensor - u_prev)
-        # np.mean's sum over the window and its division by the count, the same bits
-        r_torque = _sum(np.array(self.torque_window), axis=0) / len(self.torque_window)
-        # Every threshold of this step (they adapt after the decision).
-        th_torque, th_position, th_sensor_base, th_fault = self.thresholds.value
-        out_u, out_tau = self._observe(t_ns, y, v, tau_sensor, u_prev, r_torque, th_torque)
-
-        # Both fault estimates as changes from their baselines, rows O_u, O_tau.
-        faults = np.array((out_u.fault, out_tau.fault)) - self.baseline
-        fault_u, fault_tau = faults
-        th_sensor, th_fault_tau = self._input_widened(tau_sensor, th_sensor_base, th_fault)
-        # The channels' magnitudes (the bank's rows), also what the thresholds adapt on.
+        obs_u, obs_tau = self.obs_u, self.obs_tau
+        model_tau = isinstance(obs_tau, ModelObserver)
+        bank = self.thresholds
+        # Every threshold of this step (they adapt after the decision), the filtered
+        # torque channel and the T-S rules' torque inputs: the part of the torque channel
+        # that the fault estimates do not explain yet (r_tau = actuator fault +
+        # torque-sensor error; O_u estimates the first, O_tau minus the second), and all of
+        # it. A joint whose encoder fault is identified: O_u tracks on the corrected
+        # reading (y_u), so its actuator-fault estimate does not take the encoder's error
+        # for a torque.
+        thresholds = np.empty((4, N_JOINTS))
+        inputs = np.empty((4, N_JOINTS))
+        rows = np.empty((4, N_JOINTS))
         magnitude = np.empty((4, N_JOINTS))
-        abs_torque, abs_position, abs_sensor, abs_fault = magnitude
-        np.abs(r_torque, out=abs_torque)
-        np.abs(out_u.residual, out=abs_position)
-        np.abs(out_tau.residual, out=abs_sensor)
-        abs_fault_u, abs_fault_tau = np.abs(faults)
-        np.maximum(abs_fault_u, abs_fault_tau, out=abs_fault)
-        torque_flag = abs_torque >= th_torque
-        flags: npt.NDArray[np.int64] = (
-            FLAG_TORQUE * torque_flag
-            + FLAG_COMMAND * ((abs_position >= th_position) | (abs_fault_u >= th_fault))
-            + FLAG_SENSOR * ((abs_sensor >= th_sensor) | (abs_fault_tau >= th_fault_tau))
+        flags: npt.NDArray[np.int64] = np.empty(N_JOINTS, dtype=np.int64)
+        torque_flag = np.empty(N_JOINTS, dtype=bool)
+        reading_jump = np.empty(N_JOINTS, dtype=bool)
+        if model_tau:
+            assert isinstance(obs_tau, ModelObserver)
+            # obs_tau.x and the faults are replaced, never written, by a step, and
+            # _on_identified copies them before it writes: kept as they are
+            self.history.append((t_ns, obs_tau.x, obs_tau.fault, tau_sensor, y, obs_u.fault))
+        # After the observers: both fault estimates as changes from their baselines, O_tau's
+        # thresholds widened by the recent torque-sensor jumps (input_uncertainty over
+        # input_memory_s), the channels' magnitudes (what the thresholds adapt on), the
+        # flags, torque-side events and reading jumps.
+        channel_state = (
+            t_ns,
+            self.has_previous,
+            self.tau_prev,
+            self.raw_torque_prev,
+            self.torque_jump,
+            self._jump_decay,
+            self.input_gain,
+            float(cfg.input_uncertainty),
+            float(cfg.jump_factor),
+            self.torque_flag_prev,
+            self.torque_event_ns,
+            self.flags_prev,
         )
-        self._torque_events(t_ns, tau_sensor - u_prev, torque_flag, th_torque)
-        leap = (abs_position >= cfg.jump_factor * th_position) & (
-            abs_sensor >= cfg.jump_factor * th_sensor
-        )
-        self.reading_jump = leap & (self.flags_prev == 0)
-        self.flags_prev = flags
-        changed = self._decide(t_ns, flags)
-        self._adapt(magnitude, faults)
-
-        actuator_fault = fault_u
-        if cfg.observer == "ts_rflo":
-            actuator_fault = self._ts_fault_estimate(
-                fault_u,
-                fault_tau,
-                out_tau.residual,
-                r_torque,
-                th_sensor,
-                th_fault_tau,
-                self._encoder_identified(),
+        channel_out = (rows, magnitude, flags, torque_flag, reading_jump)
+        if self._together:  # the two model observers of one model: all in one call
+            assert isinstance(obs_u, ModelObserver)
+            assert isinstance(obs_tau, ModelObserver)
+            x_u, rows_u = np.empty_like(obs_u.x), np.empty((5, N_JOINTS))
+            x_tau, rows_tau = np.empty_like(obs_tau.x), np.empty((5, N_JOINTS))
+            bank_front(
+                self.torque_window,
+                self.torque_window_state,
+                tau_sensor,
+                u_prev,
+                bank.minimum,
+                bank.env,
+                float(bank.shape.gain),
+                self.baseline,
+                self.encoder_out,
+                y,
+                *obs_u._kernel_args,
+                *obs_u.kernel_state(),
+                *obs_tau.kernel_state(),
+                *channel_state,
+                thresholds,
+                inputs,
+                x_u,
+                rows_u,
+                x_tau,
+                rows_tau,
+                *channel_out,
             )
+            out_u, out_tau = obs_u.advance(x_u, rows_u), obs_tau.advance(x_tau, rows_tau)
+        else:
+            torque_inputs(
+                self.torque_window,
+                self.torque_window_state,
+                tau_sensor,
+                u_prev,
+                bank.minimum,
+                bank.env,
+                float(bank.shape.gain),
+                obs_u.fault,
+                obs_tau.fault,
+                self.baseline,
+                self.encoder_out,
+                y,
+                obs_tau.sensor_offset if model_tau else self._no_offset,  # type: ignore[union-attr]
+                thresholds,
+                inputs,
+            )
+            _, torque_z, torque_raw_z, y_u = inputs
+            out_u = obs_u.step(y_u, v, u_prev, torque_z, torque_raw_z)
+            out_tau = obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
+            channels(
+                channel_state[0],
+                tau_sensor,
+                u_prev,
+                inputs[0],
+                np.ascontiguousarray(out_u.residual, dtype=np.float64),
+                np.ascontiguousarray(out_tau.residual, dtype=np.float64),
+                np.ascontiguousarray(out_u.fault, dtype=np.float64),
+                np.ascontiguousarray(out_tau.fault, dtype=np.float64),
+                self.baseline,
+                thresholds,
+                *channel_state[1:],
+                *channel_out,
+            )
+        r_torque = inputs[0]
+        th_torque, th_position, _, th_fault = thresholds
+        self.has_previous = True
+        self.reading_jump = reading_jump
+        faults = rows[:2]
+        fault_u, fault_tau, th_sensor, th_fault_tau = rows
+        changed = self._decide(t_ns, flags)
+
+        # After the decision: the thresholds adapt and the fault baselines follow, both
+        # frozen on the joints with a verdict; then the T-S fuzzy RFLO's fault estimate
+        # (eq. 27: the robust estimate plus the fuzzy term). One rule says "the torque
+        # sensor agrees with the encoder" (O_tau is consistent: its residual and fault
+        # estimate are near zero), and then the torque channel, a direct measurement of
+        # applied minus commanded torque, is the fault; otherwise the position-based
+        # estimate of O_u stands. Detection and identification use O_u's own estimate, so
+        # the bank's evidence stays independent. On a joint whose encoder fault is
+        # identified, O_tau runs on the model alone and its consistency says nothing; the
+        # identification found the torque sensor healthy there, so the torque channel is
+        # the estimate. (Fed back by the OFLC, O_u's position-based estimate lags the loop
+        # by its own dynamics and, at the size of the corrective torques, cancels them
+        # into a slow limit cycle.)
+        frozen = self.frozen
+        # Baseline: a first-order filter (time constant baseline_s), an average while the
+        # run is younger than that, frozen on detected joints.
+        self.baseline_steps += 1
+        a = 1.0 / min(self.baseline_steps, max(1.0, cfg.baseline_s / cfg.dt))
+        sh = bank.shape
+        actuator_fault = np.empty(N_JOINTS)
+        after_decision(
+            frozen,
+            bank.minimum,
+            bank.env,
+            bank.integral,
+            bank.err_prev,
+            magnitude,
+            float(bank.dt),
+            float(sh.slew),
+            float(sh.lam),
+            (sh.lam / 2.0) ** 2,
+            float(sh.cap),
+            self.baseline,
+            a,
+            faults,
+            cfg.observer == "ts_rflo",
+            np.ascontiguousarray(out_tau.residual, dtype=np.float64),
+            r_torque,
+            th_sensor,
+            th_fault_tau,
+            float(cfg.gains.ts_sharpness),
+            self.encoder_out,
+            actuator_fault,
+        )
         encoder_fault, position = self._sensor_estimates(y, out_u, fault_u, r_torque)
         return DiagnosisStep(
             t_ns=t_ns,
@@ -457,106 +579,9 @@ class DiagnosisCore:
             encoder_fault=encoder_fault,
             torque_sensor_fault=self.torque_sensor_fault.copy(),
             flags=flags,
-            verdicts=[vd.copy() for vd in self.verdicts],
+            verdicts=self._verdict_snapshot(),
             changed=changed,
         )
-
-    def _observe(
-        self,
-        t_ns: int,
-        y: FloatArray,
-        v: FloatArray,
-        tau_sensor: FloatArray,
-        u_prev: FloatArray,
-        r_torque: FloatArray,
-        th_torque: FloatArray,
-    ) -> tuple[ObserverOutput, ObserverOutput]:
-        """One step of O_u (driven by the command) and O_tau (by the torque sensor)."""
-        # The T-S rules' torque input: the part of the torque channel that the fault
-        # estimates do not explain yet (r_tau = actuator fault + torque-sensor error;
-        # O_u estimates the first, O_tau minus the second).
-        unexplained = (
-            r_torque
-            - (self.obs_u.fault - self.baseline_u)
-            + (self.obs_tau.fault - self.baseline_tau)
-        )
-        torque_z = np.abs(unexplained) / th_torque
-        torque_raw_z = np.abs(r_torque) / th_torque
-
-        if isinstance(self.obs_tau, ModelObserver):
-            self.history.append(
-                (
-                    t_ns,
-                    self.obs_tau.x.copy(),
-                    self.obs_tau.fault.copy(),
-                    tau_sensor.copy(),
-                    y,
-                    self.obs_u.fault.copy(),
-                )
-            )
-        # A joint whose encoder fault is identified: O_u tracks on the corrected reading,
-        # so its actuator-fault estimate does not take the encoder's error for a torque.
-        encoder_out = self._encoder_identified()
-        y_u = y
-        if encoder_out.any() and isinstance(self.obs_tau, ModelObserver):
-            y_u = np.where(encoder_out, y - self.obs_tau.sensor_offset, y)
-        if self._together:  # the two model observers as one stack (same numbers)
-            assert isinstance(self.obs_u, ModelObserver)
-            assert isinstance(self.obs_tau, ModelObserver)
-            out_u, out_tau = step_together(
-                (self.obs_u, self.obs_tau), (y_u, y), (u_prev, tau_sensor), torque_z, torque_raw_z
-            )
-        else:
-            out_u = self.obs_u.step(y_u, v, u_prev, torque_z, torque_raw_z)
-            out_tau = self.obs_tau.step(y, v, tau_sensor, torque_z, torque_raw_z)
-        return out_u, out_tau
-
-    def _input_widened(
-        self, tau_sensor: FloatArray, th_sensor_base: FloatArray, th_fault: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """O_tau's thresholds (output error, fault) widened by the recent torque-sensor
-        jumps (input_uncertainty over input_memory_s)."""
-        cfg = self.config
-        if self.tau_prev is not None:
-            self.torque_jump = np.maximum(
-                self.torque_jump * self._jump_decay, np.abs(tau_sensor - self.tau_prev)
-            )
-        self.tau_prev = tau_sensor
-        th_sensor = th_sensor_base + cfg.input_uncertainty * self.input_gain * self.torque_jump
-        th_fault_tau = th_fault + cfg.input_uncertainty * self.torque_jump
-        return th_sensor, th_fault_tau
-
-    def _torque_events(
-        self,
-        t_ns: int,
-        raw: FloatArray,
-        torque_flag: npt.NDArray[np.bool_],
-        th_torque: FloatArray,
-    ) -> None:
-        """A torque-side event: the torque channel's flag rises or falls, or the raw
-        channel `raw` jumps by more than its threshold in one step (a fault appearing or
-        going)."""
-        jump = (
-            np.abs(raw - self.raw_torque_prev) >= th_torque
-            if self.raw_torque_prev is not None
-            else np.zeros(N_JOINTS, dtype=bool)
-        )
-        self.raw_torque_prev = raw
-        self.torque_event_ns = np.where(
-            (torque_flag != self.torque_flag_prev) | jump, t_ns, self.torque_event_ns
-        )
-        self.torque_flag_prev = torque_flag
-
-    def _adapt(self, magnitude: FloatArray, faults: FloatArray) -> None:
-        """After the decision: the thresholds adapt and the fault baselines follow, both
-        frozen on the joints with a verdict."""
-        frozen = np.array([vd.level != OK for vd in self.verdicts])
-        self.thresholds.adapt(magnitude, frozen)
-        # Baseline: a first-order filter (time constant baseline_s), an average while the
-        # run is younger than that, frozen on detected joints.
-        self.baseline_steps += 1
-        a = 1.0 / min(self.baseline_steps, max(1.0, self.config.baseline_s / self.config.dt))
-        self.baseline = np.where(frozen, self.baseline, self.baseline + a * faults)
 
     def _decide(self, t_ns: int, flags: npt.NDArray[np.int64]) -> bool:
         cfg = self.config
@@ -592,7 +617,24 @@ class DiagnosisCore:
                 else:
                     vd.quiet_since_ns = None
             changed |= before != (vd.level, vd.identified_as)
+        self._verdicts_changed()
         return changed
+
+    def _verdicts_changed(self) -> None:
+        """What follows from the verdicts, after the decision touched them: the joints
+        frozen (any verdict), those with an identified encoder fault, whether any fault is
+        identified, and a new snapshot for the steps."""
+        self.frozen = np.array([vd.level != OK for vd in self.verdicts])
+        self.encoder_out = self._encoder_identified()
+        self._any_error = any(vd.level == ERROR for vd in self.verdicts)
+        self._snapshot = None
+
+    def _verdict_snapshot(self) -> list[JointVerdict]:
+        """Copies of the verdicts for a step, shared by the steps that follow until the
+        decision touches them again (a step's verdicts are read, never modified)."""
+        if self._snapshot is None:
+            self._snapshot = [vd.copy() for vd in self.verdicts]
+        return self._snapshot
 
     def _coupled(self, j: int, flags: int, t_ns: int) -> bool:
         """Observer-only flags on joint j shortly after a torque-side event on another joint
@@ -633,6 +675,8 @@ class DiagnosisCore:
         # then on: later steps answer the controller's reaction to the faulty reading,
         # and the identified model's torque gain (0.3-0.5 of the physical one, see
         # model.yaml) under-predicts that motion, which would bias a mean over them.
+        # (the history holds the observers' arrays themselves: copies are written)
+        obs.x, obs.fault = obs.x.copy(), obs.fault.copy()
         x_j = history[start][1][j].copy()
         fault = obs.fault.copy()
         fault[j] = history[start][2][j]
@@ -647,42 +691,11 @@ class DiagnosisCore:
         if isinstance(self.obs_u, ModelObserver):
             # O_u restarts from the same state and its own fault estimate from before the
             # detection: it tracks on the corrected reading from now on.
+            self.obs_u.x, self.obs_u.fault = self.obs_u.x.copy(), self.obs_u.fault.copy()
             self.obs_u.x[j] = x_j
             self.obs_u.fault[j] = history[start][5][j]
         obs.sensor_offset[j] = float(offsets[0])
         obs.sensor_hold[j] = True
-
-    def _ts_fault_estimate(
-        self,
-        fault_u: FloatArray,
-        fault_tau: FloatArray,
-        residual_tau: FloatArray,
-        r_torque: FloatArray,
-        th_sensor: FloatArray,
-        th_fault_tau: FloatArray,
-        encoder_out: npt.NDArray[np.bool_],
-    ) -> FloatArray:
-        """The T-S fuzzy RFLO's fault estimate (eq. 27: the robust estimate plus the fuzzy
-        term): one rule says "the torque sensor agrees with the encoder" (the torque-driven
-        observer O_tau is consistent: its residual and fault estimate are near zero), and
-        then the torque channel, a direct measurement of applied minus commanded torque,
-        is the fault; otherwise the position-based estimate of O_u stands. Detection and
-        identification use O_u's own estimate, so the bank's evidence stays independent.
-
-        On a joint whose encoder fault is identified, O_tau runs on the model alone and its
-        consistency says nothing; the identification found the torque sensor healthy
-        there, so the torque channel is the estimate. (Fed back by the OFLC, O_u's
-        position-based estimate lags the loop by its own dynamics and, at the size of
-        the corrective torques, cancels them into a slow limit cycle.)"""
-        s = self.config.gains.ts_sharpness
-        # Both memberships ("residual near zero", "estimate near zero") in one pass.
-        z = np.empty((2, N_JOINTS))
-        np.divide(np.abs(residual_tau), th_sensor, out=z[0])
-        np.divide(np.abs(fault_tau), th_fault_tau, out=z[1])
-        consistent_r, consistent_f = 1.0 / (1.0 + np.exp(s * (z - 1.0)))
-        trust = np.where(encoder_out, 1.0, consistent_r * consistent_f)
-        result: FloatArray = fault_u + trust * (r_torque - fault_u)
-        return result
 
     def _sensor_estimates(
         self,
@@ -692,6 +705,8 @@ class DiagnosisCore:
         r_torque: FloatArray,
     ) -> tuple[FloatArray, FloatArray]:
         encoder_fault = np.zeros(N_JOINTS)
+        if not self._any_error:
+            return encoder_fault, out_u.position  # (the output's own copy)
         position = out_u.position.copy()
         for j, vd in enumerate(self.verdicts):
             if vd.level != ERROR:

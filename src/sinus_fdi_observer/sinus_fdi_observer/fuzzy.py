@@ -49,7 +49,7 @@ gives the same numbers, see test_fuzzy.py):
   has a wider flat top and a centroid further inward, so where only PS fires the output
   still ripples: alpha_online in [0.42, 0.62] along e = 0, de >= 0.
 
-Pure numpy; no rclpy.
+numpy, with the evaluation compiled (`kernels`); no rclpy.
 """
 
 from __future__ import annotations
@@ -59,6 +59,8 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from sinus_fdi_observer.kernels import mamdani_evaluate
 
 FloatArray = NDArray[np.float64]
 RuleTable = Sequence[Sequence[str]]
@@ -280,6 +282,20 @@ class MamdaniSystem:
                 np.stack([error_sets.centers, change_sets.centers]),
                 -np.stack([error_sets._inv_two_var, change_sets._inv_two_var]),
             )
+        # What `kernels.mamdani_evaluate` takes, contiguous and ready.
+        self._kernel_args = (
+            np.array([error_sets.low, error_sets.high]),
+            np.ascontiguousarray(error_sets.centers),
+            np.ascontiguousarray(-error_sets._inv_two_var),
+            np.array([change_sets.low, change_sets.high]),
+            np.ascontiguousarray(change_sets.centers),
+            np.ascontiguousarray(-change_sets._inv_two_var),
+            np.ascontiguousarray(self.rule_outputs),
+            np.ascontiguousarray(self._output_mf),
+            np.ascontiguousarray(self._w_area),
+            np.ascontiguousarray(self._w_moment),
+            float(self.midpoint),
+        )
 
     def memberships(self, e: ArrayLike, de: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """(mu_e, mu_de): the memberships of `e` and `de` in their sets (clipped first).
@@ -322,8 +338,21 @@ class MamdaniSystem:
     def evaluate(self, e: ArrayLike, de: ArrayLike) -> FloatArray:
         """Crisp output for error `e` and change of error `de` (broadcast shapes).
 
-        Returns an array of shape broadcast(e, de).shape (0-d for two scalars).
+        Returns an array of shape broadcast(e, de).shape (0-d for two scalars). Compiled
+        (`kernels.mamdani_evaluate`): the steps of `aggregated`, then the centroid (the
+        midpoint where no rule fired; NaN for a NaN input).
         """
+        ev = np.asarray(e, dtype=np.float64)
+        dev = np.asarray(de, dtype=np.float64)
+        if ev.shape != dev.shape:
+            ev, dev = np.broadcast_arrays(ev, dev)
+        out: FloatArray = np.empty(ev.shape)
+        mamdani_evaluate(np.ravel(ev), np.ravel(dev), *self._kernel_args, out.reshape(-1))
+        return out
+
+    def evaluate_reference(self, e: ArrayLike, de: ArrayLike) -> FloatArray:
+        """`evaluate` as numpy arrays (`aggregated`, then the centroid as two products):
+        the kernel's reference in the tests, equal to it within rounding."""
         agg = self.aggregated(e, de)
         area = agg @ self._w_area
         moment = agg @ self._w_moment

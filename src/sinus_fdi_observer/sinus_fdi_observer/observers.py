@@ -46,22 +46,24 @@ import numpy.typing as npt
 import scipy.linalg
 
 from sinus_common.joints import N_JOINTS
+from sinus_fdi_observer.kernels import (
+    KIND_FLO,
+    KIND_RFLO,
+    KIND_TS_RFLO,
+    observer_step,
+    rule_weights,
+)
 from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 OBSERVERS = ("flo", "rflo", "ts_rflo", "gmo")
 OFFSET_GAIN = 0.01  # per step: how fast an identified encoder offset may change
 VS_LAYER = 1.0  # boundary layer of the variable-structure term, in residual thresholds
 
-# The T-S rules' weights as products of two memberships, from the rows of
-# [high P, high T, high U, low P, low T, low U]: normal = low P low U, actuator = high P
-# high T, encoder = high P low T, torque sensor = low P high U.
-_RULE_FIRST = np.array([3, 0, 0, 3])
-_RULE_SECOND = np.array([5, 1, 4, 2])
-
-#: ndarray.sum's reduction without its wrapper (the same pairwise sums, the same bits).
-_sum = np.add.reduce
+#: The model-based kinds as `kernels.observer_step` takes them.
+_KINDS = {"flo": KIND_FLO, "rflo": KIND_RFLO, "ts_rflo": KIND_TS_RFLO}
 
 
 class StateSpaceModel(Protocol):
@@ -163,10 +165,9 @@ class ModelObserver:
         self._corrects = corrector is not None and (
             enabled is None or bool(np.any(np.asarray(enabled) != 0.0))
         )
-        self.residual_scale = (
-            np.asarray(residual_scale, dtype=float)
-            if residual_scale is not None
-            else 5.0 * np.asarray(gains.encoder_std, dtype=float)
+        self.residual_scale = np.ascontiguousarray(
+            residual_scale if residual_scale is not None else 5.0 * np.asarray(gains.encoder_std),
+            dtype=np.float64,
         )
         self.F, self.K_x, self.K_d = _kalman_gains(model, gains, dt)
         # T-S fuzzy RFLO: one local observer per rule (normal, actuator, encoder, torque
@@ -179,6 +180,33 @@ class ModelObserver:
             self.rule_K_d = np.stack([k_d for _, _, k_d in sets])  # (4 rules, 4)
         self.const = model.B_y * model.c0[:, None] + model.d
         self._b_own = np.stack([model.B_u[j, :, j] for j in range(N_JOINTS)])
+        # What `kernels.observer_step` takes before the observer's state, contiguous.
+        n = model.A.shape[1]
+        rule_k_x = self.rule_K_x if kind == "ts_rflo" else np.zeros((0, N_JOINTS, n))
+        rule_k_d = self.rule_K_d if kind == "ts_rflo" else np.zeros((0, N_JOINTS))
+        self._kernel_args = (
+            _KINDS[kind],
+            *(
+                np.ascontiguousarray(a, dtype=np.float64)
+                for a in (
+                    self.F,
+                    model.B_u,
+                    self._b_own,
+                    self.const,
+                    model.C,
+                    model.c0,
+                    self.K_x,
+                    self.K_d,
+                    rule_k_x,
+                    rule_k_d,
+                )
+            ),
+            float(gains.kappa),
+            float(gains.ts_sharpness),
+            VS_LAYER,
+            OFFSET_GAIN,
+            float(dt),
+        )
         self.x = np.zeros_like(model.d)
         self.fault = np.zeros(N_JOINTS)
         self.e_prev = np.zeros(N_JOINTS)
@@ -214,19 +242,16 @@ class ModelObserver:
         the torque sensor disagrees before the joint has moved (alpha_3); P low and U low:
         normal. The weights sum to one.
         """
-        z = np.empty((3, N_JOINTS))
-        z[0], z[1], z[2] = position_z, torque_raw_z, torque_z
-        return self._rule_weights(z).T.copy()
-
-    def _rule_weights(self, z: FloatArray) -> FloatArray:
-        """`ts_weights` as (4 rules, ...) from z = [P, T, U] (3, ...), all in one pass: the
-        three memberships "high" as one logistic, the rules as products of pairs."""
-        memberships = np.empty((6, *z.shape[1:]))
-        high = memberships[:3]
-        np.divide(1.0, 1.0 + np.exp(-self.gains.ts_sharpness * (z - 1.0)), out=high)
-        np.subtract(1, high, out=memberships[3:])
-        weights: FloatArray = memberships[_RULE_FIRST] * memberships[_RULE_SECOND]
-        return weights
+        out = np.empty((4, N_JOINTS))
+        rule_weights(
+            *(
+                np.ascontiguousarray(z, dtype=np.float64)
+                for z in (position_z, torque_raw_z, torque_z)
+            ),
+            float(self.gains.ts_sharpness),
+            out,
+        )
+        return out.T.copy()
 
     def step(
         self,
@@ -236,7 +261,56 @@ class ModelObserver:
         torque_z: FloatArray,
         torque_raw_z: FloatArray | None = None,
     ) -> ObserverOutput:
-        return step_together([self], [y], [u], torque_z, torque_raw_z)[0]
+        """One step on the encoder reading y(k), the torque u(k-1) that drove the step
+        to it and the T-S inputs (torque_raw_z None: torque_z for both); v(k) is not
+        used (the velocity is the estimate's difference). Compiled
+        (`kernels.observer_step`)."""
+        torque_z = np.ascontiguousarray(torque_z, dtype=np.float64)
+        raw_z = (
+            torque_z
+            if torque_raw_z is None
+            else np.ascontiguousarray(torque_raw_z, dtype=np.float64)
+        )
+        x_next = np.empty_like(self.x)
+        rows = np.empty((5, N_JOINTS))
+        observer_step(
+            *self._kernel_args,
+            *self.kernel_state(),
+            np.ascontiguousarray(y, dtype=np.float64),
+            np.ascontiguousarray(u, dtype=np.float64),
+            torque_z,
+            raw_z,
+            x_next,
+            rows,
+        )
+        return self.advance(x_next, rows)
+
+    def kernel_state(
+        self,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, BoolArray, FloatArray, FloatArray]:
+        """The state `kernels.observer_step` takes after the model (`_kernel_args`)."""
+        return (
+            self.x,
+            self.fault,
+            self.correction,
+            self.position,
+            self.sensor_hold,
+            self.sensor_offset,
+            self.residual_scale,
+        )
+
+    def advance(self, x_next: FloatArray, rows: FloatArray) -> ObserverOutput:
+        """Take the step `kernels.observer_step` computed (next state (4, n), rows
+        [residual, fault, position, velocity, offset] (5, 4)), and the corrector's
+        correction for the next step; the step's output."""
+        e, fault, position, velocity, offset = rows
+        if self.corrector is not None and self._corrects:
+            self.correction = np.ascontiguousarray(
+                self.corrector.correction(e, e - self.e_prev), dtype=np.float64
+            )
+        self.x, self.fault, self.e_prev, self.position = x_next, fault, e, position
+        self.sensor_offset = offset
+        return ObserverOutput(e, position.copy(), velocity, fault.copy())
 
     def steps_with(self, other: ModelObserver) -> bool:
         """Whether `step_together` can step this observer and `other` as one (one kind,
@@ -257,63 +331,14 @@ def step_together(
     torque_raw_z: FloatArray | None = None,
 ) -> list[ObserverOutput]:
     """One `ModelObserver.step` of each observer (encoder reading ys[i], driving torque
-    us[i]; the T-S inputs shared), computed as one stack of them: the same numbers as
-    separate steps, element by element, for about the cost of one. The observers must
-    be of one kind on one model with one set of gains (`steps_with`), as the residual
-    bank's O_u and O_tau are.
+    us[i]; the T-S inputs shared): since the steps are compiled, a loop of them (it
+    stepped a numpy stack once, for speed). The observers must be of one kind on one
+    model with one set of gains (`steps_with`), as the residual bank's O_u and O_tau
+    are.
     """
-    first = observers[0]
-    model = first.model
-    x = np.array([o.x for o in observers])  # (k, 4, n)
-    fault = np.array([o.fault for o in observers])  # (k, 4)
-    u = np.array(us, dtype=np.float64)
-    # the model with y replaced by the estimate, driven by u and the fault (_propagate)
-    drive = (model.B_u @ u[:, np.newaxis, :, np.newaxis])[..., 0] + first._b_own * fault[
-        ..., np.newaxis
+    return [
+        o.step(y, y, u, torque_z, torque_raw_z) for o, y, u in zip(observers, ys, us, strict=True)
     ]
-    x_prior = (first.F @ x[..., np.newaxis])[..., 0] + drive + first.const
-    correction = np.array([o.correction for o in observers])
-    e = np.array(ys, dtype=np.float64) - (_sum(model.C * x_prior, axis=-1) + model.c0 + correction)
-    hold = np.array([o.sensor_hold for o in observers])
-    if hold.any():
-        offset = np.array([o.sensor_offset for o in observers])
-        e_used = np.where(hold, e - offset, e)
-        offsets = np.where(hold, offset + OFFSET_GAIN * e_used, 0.0)
-        for o, row in zip(observers, offsets, strict=True):
-            o.sensor_offset = row
-    else:  # no encoder fault identified (the usual case): nothing held, no offset
-        e_used = e
-        for o in observers:
-            o.sensor_offset.fill(0.0)
-    scale = np.array([o.residual_scale for o in observers])
-    k_x, k_d = first.K_x, first.K_d
-    if first.kind == "ts_rflo":
-        z = np.empty((3, *e.shape))
-        np.divide(np.abs(e), scale, out=z[0])
-        z[1] = torque_z if torque_raw_z is None else torque_raw_z
-        z[2] = torque_z
-        w = first._rule_weights(z)  # (rules, k, joints)
-        # The gains blended over the rules (sum_r w_rj K_rj), summed rule by rule.
-        k_x = _sum(w[..., np.newaxis] * first.rule_K_x[:, np.newaxis], axis=0)
-        k_d = _sum(w * first.rule_K_d[:, np.newaxis], axis=0)
-    x_next = x_prior + k_x * e_used[..., np.newaxis]
-    increment = k_d * e_used
-    if first.kind in ("rflo", "ts_rflo"):
-        # |z|^0.5 sgn(z), made linear inside a boundary layer |z| < VS_LAYER so that
-        # round-off and noise around zero do not chatter the estimate.
-        zs = e_used / scale
-        vs = zs / np.sqrt(np.maximum(np.abs(zs), VS_LAYER))
-        increment = increment + first.gains.kappa * k_d * scale * vs
-    fault_next = fault + increment
-    position = _sum(model.C * x_next, axis=-1) + model.c0
-    velocity = (position - np.array([o.position for o in observers])) / first.dt
-    out = []
-    for i, o in enumerate(observers):
-        if o.corrector is not None and o._corrects:
-            o.correction = o.corrector.correction(e[i], e[i] - o.e_prev)
-        o.x, o.fault, o.e_prev, o.position = x_next[i], fault_next[i], e[i], position[i]
-        out.append(ObserverOutput(e[i], position[i].copy(), velocity[i], fault_next[i].copy()))
-    return out
 
 
 _TERMS_CACHE: dict[tuple[bytes, bytes, int], tuple[FloatArray, ...]] = {}

@@ -14,33 +14,25 @@ parameters, so the controller's model is never the true one.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from sinus_common.joints import N_JOINTS
+from sinus_ftc_controller.law_kernels import flc_law
 from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
 
-
-def _vector_solver() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """np.linalg.solve's own gufunc for one right-hand side: the same LAPACK solve, the
-    same numbers, without the wrapper's checks, which cost more than the 4x4 solve
-    itself. F_c is upper triangular with a positive diagonal, never singular."""
-    try:
-        from numpy.linalg import _umath_linalg
-
-        solver: Callable[[np.ndarray, np.ndarray], np.ndarray] = _umath_linalg.solve1
-    except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
-        solver = np.linalg.solve
-    return solver
+_NO_FAULT = np.zeros(N_JOINTS)
+_NO_FAULT.setflags(write=False)
 
 
-_solve_vector = _vector_solver()
+def _float_vector(value: object) -> np.ndarray:
+    """`value` as a C-contiguous float64 array (itself when it is one already)."""
+    return np.ascontiguousarray(value, dtype=np.float64)
 
 
 def _vector(name: str, value: object) -> np.ndarray:
-    out = np.asarray(value, dtype=float)
+    out = np.ascontiguousarray(value, dtype=float)
     if out.shape != (N_JOINTS,) or not np.all(np.isfinite(out)):
         raise ValueError(f"FLC config: {name} must be {N_JOINTS} finite numbers, got {value!r}")
     return out
@@ -100,11 +92,16 @@ class FlcConfig:
 
 
 class FeedbackLinearizationController:
-    """Eq. 33 on the nominal model; one `step` per control period."""
+    """Eq. 33 on the nominal model; one `step` per control period.
+
+    `gain_scale` (4,), ones unless the adaptive law (eq. 36) sets it, multiplies the
+    PID gains of `config` for the steps that follow.
+    """
 
     def __init__(self, config: FlcConfig, nominal: PlantParams) -> None:
         self.config = config
         self.nominal = nominal
+        self.gain_scale = np.ones(N_JOINTS)
         self._integral = np.zeros(N_JOINTS)
         self.saturated = np.zeros(N_JOINTS, dtype=bool)
 
@@ -121,21 +118,59 @@ class FeedbackLinearizationController:
         dt: float,
     ) -> np.ndarray:
         """Motor torques (4,) [N*m] for the measured state and the desired trajectory."""
+        return self.compensated_step(q, qd, q_d, qd_d, qdd_d, dt, _NO_FAULT)[0]
+
+    def compensated_step(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        q_d: np.ndarray,
+        qd_d: np.ndarray,
+        qdd_d: np.ndarray,
+        dt: float,
+        actuator_fault: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One `step`, and eq. 34's compensation of `actuator_fault` (4,) [N*m] in the
+        same pass: (the torque this law wants, the command = wanted - actuator_fault
+        clipped at the torque limit, where either clip acted). `saturated` is set to
+        where the wanted torque was clipped, as `step` sets it."""
         cfg = self.config
-        e = q_d - q
-        de = qd_d - qd
-        v = qdd_d + cfg.kp * e + cfg.kd * de + cfg.ki * self._integral
+        q = _float_vector(q)
+        qd = _float_vector(qd)
         # I, N, G and F_c from one evaluation of the model (dynamics_terms gives the same
         # numbers as inertia_matrix, velocity_forces, gravity_elastic, force_coefficients).
         inertia, velocity, gravity, coefficients = dynamics_terms(q, qd, self.nominal)
-        generalized = inertia @ v + velocity + gravity
-        tau: np.ndarray = _solve_vector(coefficients, generalized)
-        # np.clip's values (here and below) without its wrapper
-        limited: np.ndarray = np.minimum(np.maximum(tau, -cfg.torque_limit), cfg.torque_limit)
-        self.saturated = limited != tau
-        # Conditional integration: a saturated joint does not wind its integral up.
-        grow = ~self.saturated | (np.sign(e) != np.sign(self._integral))
-        integral = np.where(grow, self._integral + e * dt, self._integral)
-        np.maximum(integral, -cfg.integral_limit, out=integral)
-        self._integral = np.minimum(integral, cfg.integral_limit)
-        return limited
+        wanted = np.empty(N_JOINTS)
+        command = np.empty(N_JOINTS)
+        saturated = np.empty(N_JOINTS, dtype=bool)
+        saturated_any = np.empty(N_JOINTS, dtype=bool)
+        integral = np.empty(N_JOINTS)
+        # eq. 33 and the anti-windup (a saturated joint does not wind its integral up)
+        flc_law(
+            q,
+            qd,
+            _float_vector(q_d),
+            _float_vector(qd_d),
+            _float_vector(qdd_d),
+            float(dt),
+            cfg.kp,
+            cfg.kd,
+            cfg.ki,
+            self.gain_scale,
+            self._integral,
+            inertia,
+            velocity,
+            gravity,
+            coefficients,
+            cfg.torque_limit,
+            cfg.integral_limit,
+            actuator_fault,
+            wanted,
+            command,
+            saturated,
+            saturated_any,
+            integral,
+        )
+        self.saturated = saturated
+        self._integral = integral
+        return wanted, command, saturated_any

@@ -87,7 +87,7 @@ below 0.989 for every s in [0.15, 4.5] with the loop gain off by up to +-15 % (m
 (it exceeds 1 only beyond s = 5); the largest possible scale is 2 / 0.53 = 3.8 (3.2
 reached in practice). Whatever the inputs, alpha stays in [0.1, 2].
 
-Pure numpy; no rclpy.
+numpy, the per-step arithmetic compiled (`law_kernels`); no rclpy.
 """
 
 from __future__ import annotations
@@ -105,7 +105,9 @@ from sinus_fdi_observer.fuzzy import (
     MamdaniSystem,
     table4_system,
 )
+from sinus_fdi_observer.kernels import mamdani_evaluate
 from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
+from sinus_ftc_controller.law_kernels import adaptive_filter, adaptive_inputs, all_finite
 from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = NDArray[np.float64]
@@ -134,11 +136,16 @@ def default_flc_config(torque_limit: ArrayLike) -> FlcConfig:
     )
 
 
+_ZERO: FloatArray = np.zeros(N_JOINTS)
+_ZERO.setflags(write=False)
+
+
 def _vector(name: str, value: ArrayLike | None) -> FloatArray:
+    """`value` as (4,) finite float64 (C-contiguous), zeros (read-only) for None."""
     if value is None:
-        return np.zeros(N_JOINTS)
-    out = np.asarray(value, dtype=np.float64)
-    if out.shape != (N_JOINTS,) or not np.isfinite(out).all():
+        return _ZERO
+    out = np.ascontiguousarray(value, dtype=np.float64)
+    if out.shape != (N_JOINTS,) or not all_finite(out):
         raise ValueError(f"OFLC: {name} must be {N_JOINTS} finite numbers, got {value!r}")
     return out
 
@@ -182,21 +189,13 @@ class ObserverBasedFlc:
         zero if None.
         """
         f_hat = _vector("actuator_fault", actuator_fault)
-        s_hat = _vector("encoder_fault", encoder_fault)
-        q_hat = np.asarray(q, dtype=np.float64) - s_hat
-        wanted = self.flc.step(
-            q_hat,
-            np.asarray(qd, dtype=np.float64),
-            np.asarray(q_d, dtype=np.float64),
-            np.asarray(qd_d, dtype=np.float64),
-            np.asarray(qdd_d, dtype=np.float64),
-            dt,
+        q_hat = np.asarray(q, dtype=np.float64)
+        if encoder_fault is not None:
+            q_hat = q_hat - _vector("encoder_fault", encoder_fault)
+        # the FLC and the compensation u = clip(u_flc - f_hat) in one pass (flc_law)
+        self.wanted, command, self.saturated = self.flc.compensated_step(
+            q_hat, qd, q_d, qd_d, qdd_d, dt, f_hat
         )
-        self.wanted = wanted
-        limit = self.flc.config.torque_limit
-        raw = wanted - f_hat
-        command: FloatArray = np.minimum(np.maximum(raw, -limit), limit)  # np.clip's values
-        self.saturated = self.flc.saturated | (command != raw)
         return command
 
 
@@ -358,27 +357,50 @@ class AdaptiveFuzzyOflc:
         alpha = reference is the OFLC with the base gains.
         """
         if alpha is None:
+            # Table 4 at the error, the filter, the clip and the scale (law_kernels).
             s_hat = _vector("encoder_fault", encoder_fault)
-            e = np.asarray(q_d, dtype=np.float64) - (np.asarray(q, dtype=np.float64) - s_hat)
-            de = np.asarray(qd_d, dtype=np.float64) - np.asarray(qd, dtype=np.float64)
-            raw = self.alpha_online(e, de)
+            restart = self._filtered is None or self.adaptive.smoothing_s == 0.0
+            previous = self.alpha_raw if self._filtered is None else self._filtered
+            e_n, de_n, raw, filtered, used, gain_scale = np.empty((6, N_JOINTS))
+            adaptive_inputs(
+                np.ascontiguousarray(q, dtype=np.float64),
+                np.ascontiguousarray(qd, dtype=np.float64),
+                np.ascontiguousarray(q_d, dtype=np.float64),
+                np.ascontiguousarray(qd_d, dtype=np.float64),
+                s_hat,
+                self._e_scale,
+                self._de_scale,
+                self.adaptive.symmetric,
+                self.adaptive.error_sign,
+                e_n,
+                de_n,
+            )
+            mamdani_evaluate(e_n, de_n, *self.fuzzy._kernel_args, raw)
+            adaptive_filter(
+                raw,
+                previous,
+                restart,
+                0.0 if restart else self._smoothing_gain(dt),
+                ALPHA_RANGE[0],
+                ALPHA_RANGE[1],
+                self.reference,
+                filtered,
+                used,
+                gain_scale,
+            )
             self.alpha_raw = raw
-            tau = self.adaptive.smoothing_s
-            if self._filtered is None or tau == 0.0:
-                # The filter starts at the first fuzzy value (no ramp from an arbitrary one).
-                self._filtered = raw.copy()
-            else:
-                self._filtered = self._filtered + self._smoothing_gain(dt) * (raw - self._filtered)
-            used = np.clip(self._filtered, *ALPHA_RANGE)
+            self._filtered = filtered
         else:
             used = _vector("alpha", alpha)
             low, high = ALPHA_RANGE
             if np.any(used < low) or np.any(used > high):
                 raise ValueError(f"OFLC: alpha must be in [{low}, {high}], got {used}")
+            gain_scale = used / self.reference
         self.alpha = used
-        self.gain_scale = used / self.reference
-        # The scale is positive and finite by construction (alpha in ALPHA_RANGE).
-        self.oflc.flc.config = self.base.with_gains_scaled(self.gain_scale)
+        self.gain_scale = gain_scale
+        # Eq. 36: the FLC's gains times the scale for this step (positive and finite by
+        # construction: alpha in ALPHA_RANGE).
+        self.oflc.flc.gain_scale = gain_scale
         return self.oflc.step(
             q,
             qd,
