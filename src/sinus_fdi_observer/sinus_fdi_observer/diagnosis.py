@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -451,7 +452,7 @@ class DiagnosisCore:
             assert isinstance(obs_tau, ModelObserver)
             x_u, rows_u = np.empty_like(obs_u.x), np.empty((5, N_JOINTS))
             x_tau, rows_tau = np.empty_like(obs_tau.x), np.empty((5, N_JOINTS))
-            bank_front(
+            args: tuple[Any, ...] = (
                 self.torque_window,
                 self.torque_window_state,
                 tau_sensor,
@@ -474,6 +475,7 @@ class DiagnosisCore:
                 rows_tau,
                 *channel_out,
             )
+            bank_front(*args)
             out_u, out_tau = obs_u.advance(x_u, rows_u), obs_tau.advance(x_tau, rows_tau)
         else:
             torque_inputs(

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -184,7 +184,7 @@ class ModelObserver:
         n = model.A.shape[1]
         rule_k_x = self.rule_K_x if kind == "ts_rflo" else np.zeros((0, N_JOINTS, n))
         rule_k_d = self.rule_K_d if kind == "ts_rflo" else np.zeros((0, N_JOINTS))
-        self._kernel_args = (
+        self._kernel_args: tuple[Any, ...] = (
             _KINDS[kind],
             *(
                 np.ascontiguousarray(a, dtype=np.float64)
@@ -244,10 +244,9 @@ class ModelObserver:
         """
         out = np.empty((4, N_JOINTS))
         rule_weights(
-            *(
-                np.ascontiguousarray(z, dtype=np.float64)
-                for z in (position_z, torque_raw_z, torque_z)
-            ),
+            np.ascontiguousarray(position_z, dtype=np.float64),
+            np.ascontiguousarray(torque_raw_z, dtype=np.float64),
+            np.ascontiguousarray(torque_z, dtype=np.float64),
             float(self.gains.ts_sharpness),
             out,
         )
@@ -273,16 +272,20 @@ class ModelObserver:
         )
         x_next = np.empty_like(self.x)
         rows = np.empty((5, N_JOINTS))
-        observer_step(
-            *self._kernel_args,
-            *self.kernel_state(),
+        inputs = (
             np.ascontiguousarray(y, dtype=np.float64),
             np.ascontiguousarray(u, dtype=np.float64),
+        )
+        args: tuple[Any, ...] = (
+            *self._kernel_args,
+            *self.kernel_state(),
+            *inputs,
             torque_z,
             raw_z,
             x_next,
             rows,
         )
+        observer_step(*args)
         return self.advance(x_next, rows)
 
     def kernel_state(

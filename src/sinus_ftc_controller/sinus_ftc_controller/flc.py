@@ -17,6 +17,7 @@ import copy
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from sinus_common.joints import N_JOINTS
 from sinus_ftc_controller.law_kernels import flc_law
@@ -122,11 +123,11 @@ class FeedbackLinearizationController:
 
     def compensated_step(
         self,
-        q: np.ndarray,
-        qd: np.ndarray,
-        q_d: np.ndarray,
-        qd_d: np.ndarray,
-        qdd_d: np.ndarray,
+        q: npt.ArrayLike,
+        qd: npt.ArrayLike,
+        q_d: npt.ArrayLike,
+        qd_d: npt.ArrayLike,
+        qdd_d: npt.ArrayLike,
         dt: float,
         actuator_fault: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
