@@ -34,7 +34,7 @@ $(STAMPS)/build: $(STAMPS)/venv $(SRC_FILES) colcon.meta
 	  colcon --log-base log build --symlink-install --base-paths src --event-handlers console_direct- > log/colcon-build.txt 2>&1 \
 	  || { cat log/colcon-build.txt; exit 1; }
 	@# numba compiles the kernels once into build/numba_cache; nodes then load them
-	./env.sh python -c "import sinus_robot_sim.plant_kernel"
+	./env.sh python -c "import sinus_robot_sim.plant_kernel, sinus_fdi_observer.kernels, sinus_ftc_controller.law_kernels"
 	@touch $@
 
 build: log $(STAMPS)/build
