@@ -79,6 +79,7 @@ class ControllerNode(GraphNode):
         # Real time: how soon each state is answered (`controller: timing`): the command
         # published within one period of the state's sample time, or late.
         self.timing = None if self.is_lockstep else LoopTiming(parts.period_ns)
+        self.next_diagnostics_ns = 0
         self._wire(parts.period_ns)
 
     def _wire(self, period_ns: int) -> None:
@@ -304,6 +305,11 @@ class ControllerNode(GraphNode):
         """See status.DiagnosticsSchedule; statuses judged at the stamp t in lock-step,
         at the node clock in real time."""
         now = t if self.is_lockstep else self.now_ns()
+        if not self.is_lockstep and not event and now < self.next_diagnostics_ns:
+            # Real time: at most one /diagnostics every realtime_diagnostics_gap_s (a
+            # change waits that long at most: the next call publishes it). A lagging loop
+            # flips levels every few periods, and each array costs more than a step.
+            return
         levels = self.status.levels(now)
         if self.timing is not None:
             levels = (*levels, self.timing.level())
@@ -321,6 +327,7 @@ class ControllerNode(GraphNode):
                 diagnostic_status(TIMING_STATUS, "controller", *self.timing.status())
             )
         self.pub_diag(array)
+        self.next_diagnostics_ns = now + round(self.config.realtime_diagnostics_gap_s * 1e9)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -92,6 +92,13 @@ class ControllerConfig:
     diagnostics_every: int = param(
         500, "Publish /diagnostics every N commands (and on change).", low=1, high=1000000
     )
+    realtime_diagnostics_gap_s: float = param(
+        0.05,
+        "Real time: at least this long between two /diagnostics of the controller (a "
+        "change of level waits this long at most) [s of the node clock]; 0: at once.",
+        low=0.0,
+        high=10.0,
+    )
     setpoint_timeout_s: float = param(
         0.030,
         "Hold when no setpoint was delivered for this long [s of message time in "

@@ -27,6 +27,8 @@ class ControllerHarness:
         from sinus_ftc_controller.controller_node import ControllerNode
 
         params.setdefault("use_sim_time", True)
+        # every change of level published at once (the real-time gap has a test of its own)
+        params.setdefault("realtime_diagnostics_gap_s", 0.0)
         self.node = build_node(ControllerNode, context, **params)
         self.commands: list[Any] = []
         self.gains: list[Any] = []

@@ -34,6 +34,7 @@ NODE_DEFAULTS: dict[str, Any] = {
     "alpha_smoothing_s": 0.02,
     "params_file": "",
     "diagnostics_every": 500,
+    "realtime_diagnostics_gap_s": 0.05,
     "setpoint_timeout_s": 0.030,
     "state_timeout_periods": 3,
     "rate_hz": 500.0,

@@ -714,3 +714,27 @@ def test_the_way_back_is_stretched_so_the_reference_stays_under_the_velocity_lim
     assert hold.recover_ns == round(1.5 * 3.0 / 5.0 * 1e9)
     assert np.all(peak <= 1.001 * limit)
     assert_array_equal(q_prev, live)  # back on the live setpoint at the end
+
+
+def test_real_time_diagnostics_keep_a_gap_but_no_change_is_lost(
+    rclpy_context: Any, nominal
+) -> None:  # type: ignore[no-untyped-def]
+    """A lagging loop flips levels every few periods: real time publishes /diagnostics
+    at most every realtime_diagnostics_gap_s, and a change held back goes out with the
+    first publication after the gap."""
+    cap = Captured(rclpy_context, use_sim_time=False, realtime_diagnostics_gap_s=0.05)
+    t0 = 5_000 * MS
+    cap.now = t0
+    cap.setpoint(t0 - 1 * MS)
+    cap.state(t0, moving(0), QD_D)
+    first = len(cap.diagnostics)
+    assert first == 1  # the first command's statuses
+    for dt in range(7, 40, 2):  # states stop: the state watchdog trips at 7 ms
+        cap.now = t0 + dt * MS
+        cap.node.on_control_timer()
+    assert len(cap.diagnostics) == first  # within the gap: held back
+    cap.now = t0 + 51 * MS
+    cap.node.on_control_timer()
+    assert len(cap.diagnostics) == first + 1
+    assert cap.status("controller: state")[0] == 3  # the held-back change, now out
+    cap.close()

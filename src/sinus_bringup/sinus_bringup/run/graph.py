@@ -36,6 +36,11 @@ LAYOUTS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
         ("control", ("diagnosis", "controller")),
         ("master", ("master",)),
     ),
+    "loop": (
+        ("recorder", ("recorder",)),
+        ("loop", ("plant", "bridge", "diagnosis", "controller")),
+        ("master", ("master",)),
+    ),
 }
 DEFAULT_LAYOUT = "per-node"
 
