@@ -70,6 +70,8 @@ WATCHED_TOPICS = (contract.PLANT_SERVO_JF.name, contract.SERVO_JF.name)
 COMMANDS_STATUS = "plant: commands"
 INPUT_STATUS = "plant: input"
 TIMING_STATUS = "plant: timing"
+#: Real time: a late timer integrates at most this many periods at once (100 ms at 500 Hz).
+MAX_CATCH_UP_PERIODS = 50
 
 #: (name, level, message, values) of one diagnostic status.
 Status = tuple[str, int, str, dict[str, object]]
@@ -171,6 +173,11 @@ class PlantStepper:
         self.step_index = 0
         self.started = False
         self.done = False
+        # Real time: where the integration has got to [ns of the node clock], and the
+        # periods a late timer integrated at once or had to drop.
+        self.stepped_until_ns: int | None = None
+        self.caught_up_periods = 0
+        self.dropped_periods = 0
         # Real time: the latest good command, and whether one came (since an intruder).
         self.command: FloatArray = np.zeros(N_JOINTS)
         self.got_command = False
@@ -333,15 +340,34 @@ class PlantStepper:
             out.append(Pace(False))
 
     def on_timer(self, now: Now) -> list[Action]:
-        """Real time: one step with the latest command, braked without a fresh one."""
+        """Real time: the periods since the last step with the latest command, braked
+        without a fresh one, then the state.
+
+        Physics does not wait for the software: a timer that fires late (a loaded
+        machine) integrates every period that has passed since the last step (at most
+        MAX_CATCH_UP_PERIODS; beyond, the rest is dropped and counted), so the slave's time
+        stays the wall clock's and a lagging loop shows as late commands, not as a slave
+        that moves in slow motion."""
         clock_ns = _clock(now)
         stale = self.watchdog.check(clock_ns) or not self.got_command
         out: list[Action] = []
-        if stale or self.intruded:
-            out.append(Step(None))
-            self.braked_steps += 1
+        if self.stepped_until_ns is None:
+            periods = 1
+            self.stepped_until_ns = clock_ns
         else:
-            out.append(Step(self.command))
+            periods = max(1, (clock_ns - self.stepped_until_ns) // self.dt_ns)
+            if periods > MAX_CATCH_UP_PERIODS:
+                self.dropped_periods += periods - MAX_CATCH_UP_PERIODS
+                self.stepped_until_ns = clock_ns - MAX_CATCH_UP_PERIODS * self.dt_ns
+                periods = MAX_CATCH_UP_PERIODS
+            self.stepped_until_ns += periods * self.dt_ns
+        self.caught_up_periods += periods - 1
+        for _ in range(periods):
+            if stale or self.intruded:
+                out.append(Step(None))
+                self.braked_steps += 1
+            else:
+                out.append(Step(self.command))
         self.step_index += 1
         if self.timing is not None:
             self.timing.step(clock_ns, clock_ns)
@@ -447,7 +473,10 @@ class PlantStepper:
         gate = (INPUT_STATUS, *safety.status_of_gates([self.gate]))
         statuses: tuple[Status, ...] = (commands, gate)
         if self.timing is not None:
-            statuses = (*statuses, (TIMING_STATUS, *self.timing.status()))
+            level, text, values = self.timing.status()
+            values["caught_up_periods"] = self.caught_up_periods
+            values["dropped_periods"] = self.dropped_periods
+            statuses = (*statuses, (TIMING_STATUS, level, text, values))
         out.append(PublishDiagnostics(t, statuses))
 
     def stats(self) -> dict[str, object]:
@@ -457,6 +486,8 @@ class PlantStepper:
             "braked_steps": self.braked_steps,
             "ignored_commands": self.ignored_commands,
             "watchdog_trips": self.watchdog.trips,
+            "caught_up_periods": self.caught_up_periods,
+            "dropped_periods": self.dropped_periods,
             "intruders_seen": [n for w in self.intruders.watches.values() for n in w.history],
             "intruder_messages_refused": sum(g.foreign for g in self.intruders.guards.values()),
         }

@@ -21,6 +21,7 @@ from sinus_robot_sim.params import PlantConfig
 from sinus_robot_sim.stepper import (
     COMMANDS_STATUS,
     INPUT_STATUS,
+    MAX_CATCH_UP_PERIODS,
     TIMING_STATUS,
     Action,
     Dropped,
@@ -240,9 +241,12 @@ def test_real_time_steps_on_the_timer_with_the_latest_good_command() -> None:
     step = actions[0]
     assert isinstance(step, Step) and step.tau is not None
     assert_array_equal(step.tau, TAU)
-    # 30 ms after the last command still steps; later, braked and STALE
-    assert kinds(core.on_timer(Now(WALL0, t0 + 31 * MS))) == ["Step", "PublishState"]
-    assert core.braked_steps == 1
+    # 30 ms after the last command still steps (a timer 14 periods late integrates the
+    # 14 periods, all under the latest command); later, braked and STALE
+    actions = core.on_timer(Now(WALL0, t0 + 31 * MS))
+    assert kinds(actions) == ["Step"] * 14 + ["PublishState"]
+    assert all(isinstance(a, Step) and a.tau is not None for a in actions[:14])
+    assert core.braked_steps == 1 and core.caught_up_periods == 13
     actions = core.on_timer(Now(WALL0, t0 + 31 * MS + 1))
     assert actions[0] == Step(None)
     assert commands_status(actions[2])[:2] == (
@@ -325,6 +329,8 @@ def test_stats_count_the_braking_and_the_refusals() -> None:
         "braked_steps": 1,
         "ignored_commands": 1,
         "watchdog_trips": 0,
+        "caught_up_periods": 0,
+        "dropped_periods": 0,
         "intruders_seen": [],
         "intruder_messages_refused": 1,
     }
@@ -356,3 +362,24 @@ def test_real_time_timing_counts_the_commands_that_came_too_late() -> None:
     # the change of level went out at once, as `plant: timing`
     timing = [dict((s[0], s[1]) for s in a.statuses)[TIMING_STATUS] for a in published]
     assert timing[0] == OK and WARN in timing
+
+
+def test_real_time_a_late_timer_integrates_the_periods_that_passed() -> None:
+    core = stepper(lockstep=False)
+    t0 = 5 * S
+    core.start(Now(WALL0, t0))
+    period = core.dt_ns
+    assert kinds(core.on_timer(Now(WALL0, t0))) == ["Step", "PublishState"]
+    core.on_command(command(t0), None, Now(WALL0, t0 + period // 4), healthy)
+    # on time: one period; 3.5 periods late: three (the half stays for the next)
+    assert kinds(core.on_timer(Now(WALL0, t0 + period))).count("Step") == 1
+    assert kinds(core.on_timer(Now(WALL0, t0 + 4 * period + period // 2))).count("Step") == 3
+    assert kinds(core.on_timer(Now(WALL0, t0 + 5 * period))).count("Step") == 1
+    assert core.caught_up_periods == 2
+    # a stall beyond the cap: MAX_CATCH_UP_PERIODS integrated, the rest dropped, counted
+    late = t0 + (5 + 80) * period
+    actions = core.on_timer(Now(WALL0, late))
+    assert kinds(actions).count("Step") == MAX_CATCH_UP_PERIODS
+    assert all(a == Step(None) for a in actions if isinstance(a, Step))  # braked: stale
+    assert core.dropped_periods == 80 - MAX_CATCH_UP_PERIODS
+    assert kinds(core.on_timer(Now(WALL0, late + period))).count("Step") == 1
