@@ -363,8 +363,9 @@ def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(rclpy_context: Any)
     cap.tick(2_000_000)
     twin.step(TAU)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
-    cap.tick(29_000_000)  # 31 ms after the last command
-    twin.step(None)
+    cap.tick(29_000_000)  # 31 ms after the last command: the 14 periods passed, braked
+    for _ in range(14):
+        twin.step(None)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     level, message, _ = cap.status(COMMANDS_STATUS)
     assert (level, message) == (STALE, "no commands for 31 ms (limit 30 ms): braking")
