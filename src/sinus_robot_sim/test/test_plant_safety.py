@@ -374,7 +374,7 @@ def test_realtime_watchdog_goes_stale_and_ok_again_by_itself(rclpy_context: Any)
     twin.step(TAU2)
     assert_array_equal(cap.node.plant.q, twin.plant.q)
     assert cap.status(COMMANDS_STATUS)[:2] == (OK, "applying commands")
-    assert cap.core.braked_steps == 2
+    assert cap.core.braked_steps == 1 + 14  # before the first command, then the stall
     cap.close()
 
 
