@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 from mcap_ros2.reader import read_ros2_messages
-from scenario_runs import LOCKSTEP_SECONDS, finished_run, run_scenario
+from scenario_runs import LOCKSTEP_SECONDS, SEED, finished_run, run_scenario
 
 from sinus_bringup.record.bag_io import read_messages, read_raw
 from sinus_common import contract
@@ -126,26 +126,44 @@ def test_summary_holds_the_fields_a_researcher_needs(lockstep_run: dict[str, Any
     }
 
 
-def test_realtime_mode_runs_the_loop(tmp_path: Path) -> None:
-    # At 200 Hz: at 500 Hz seven Python processes on two shared cores fall up to 2 s
-    # behind (benchmark perf measures real time at 1 kHz); the input gates then drop the
-    # stale states and commands and the plant brakes (fail safe), so the loop does not
-    # close, which is not what this test is about.
-    summary = finished_run(
-        tmp_path / "rt",
-        *("--scenario", "normal", "--duration", "2", "--mode", "realtime", "--rate", "200"),
-    )
+REALTIME_HZ = 200.0
+
+
+def test_realtime_the_slave_follows_and_the_loop_says_how_it_keeps_time(
+    tmp_path: Path,
+) -> None:
+    """Real time at 200 Hz against lock-step, same scenario and seed: the slave follows
+    the master (tip error within a few millimetres, where a loop that does not close
+    or holds most of the time is centimetres off), most states are answered within a
+    period, and the plant and the controller publish how they keep time.
+
+    Not 500 Hz: on two shared cores the graph does not hold 500 Hz yet (benchmark perf
+    measures it per layout; issue 14)."""
+    args = ("--scenario", "normal", "--duration", "4", "--seed", str(SEED))
+    rate = ("--rate", f"{REALTIME_HZ:g}")
+    lock = finished_run(tmp_path / "lock", *args, *rate)
+    summary = finished_run(tmp_path / "rt", *args, *rate, "--mode", "realtime")
     messages = summary["messages"]
     assert summary["mode"] == "realtime"
     assert contract.CLOCK.name not in messages  # real time runs on the system clock
-    # Real time on two shared cores does not hold 500 Hz with the diagnosis node in the
-    # graph (the speed issue measures and fixes it): the recorder can fall a little
-    # behind at the stop, and a part of the states get no command. What must hold is
-    # that the loop closes and the plant never runs away (braking covers the periods
-    # without a command), and that the recording is all but complete.
     assert summary["lost"] <= 0.01 * sum(messages.values())
-    assert messages[contract.SERVO_JF.name] >= 0.25 * messages[contract.MEASURED_JS.name]
-    assert summary["tip_error_mm"]["max"] < 50.0
+    rt = summary["realtime"]
+    assert rt["rate_hz"] == REALTIME_HZ
+    assert rt["plant"]["steps_per_s"] >= 0.8 * REALTIME_HZ
+    assert rt["answered_fraction"] >= 0.8
+    assert rt["on_time_fraction"] >= 0.5
+    tip, lock_tip = summary["tip_error_mm"], lock["tip_error_mm"]
+    assert lock_tip["max"] < 0.1
+    assert tip["mean"] < 2.0 and tip["max"] < 10.0, tip
+    # the timing statuses, which lock-step has none of
+    statuses = {s.name for a in status_arrays_of(Path(summary["bag"])) for s in a.status}
+    assert {"plant: timing", "controller: timing"} <= statuses
+    lock_statuses = {s.name for a in status_arrays_of(Path(lock["bag"])) for s in a.status}
+    assert not {"plant: timing", "controller: timing"} & lock_statuses
+
+
+def status_arrays_of(bag: Path) -> list[Any]:
+    return [msg for _t, _ts, msg in read_messages(bag, [contract.DIAGNOSTICS.name])]
 
 
 def test_unknown_scenario_is_one_clear_line_and_leaves_nothing(tmp_path: Path) -> None:
