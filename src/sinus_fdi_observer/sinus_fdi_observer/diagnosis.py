@@ -32,6 +32,7 @@ whose flags never form a pattern and clear for ``release_s`` returns to OK.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -365,7 +366,11 @@ class DiagnosisCore:
         self.encoder_out = np.zeros(N_JOINTS, dtype=bool)
         self._any_error = False
         self._snapshot: list[JointVerdict] | None = None
-        self._no_offset = np.zeros(N_JOINTS)
+        self._no_offset = np.zeros(N_JOINTS)  # the momentum observer's (none)
+        # One step of a copy: the kernels load from numba's cache here (the first call in
+        # a process also starts LLVM, ~1 s on a busy machine), not at a node's first
+        # measurement.
+        copy.deepcopy(self).step(0, *np.zeros((4, N_JOINTS)))
 
     @property
     def baseline_u(self) -> FloatArray:

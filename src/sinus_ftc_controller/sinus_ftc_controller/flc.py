@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +26,17 @@ from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
 
 _NO_FAULT = np.zeros(N_JOINTS)
 _NO_FAULT.setflags(write=False)
+
+
+def warm_up(law: object) -> None:
+    """Step a copy of a control law once, with and without estimates: its kernels load
+    from numba's cache here (the first call in a process also starts LLVM, ~1 s on a busy
+    machine), not at a node's first state."""
+    zero = np.zeros(N_JOINTS)
+    twin: Any = copy.deepcopy(law)
+    twin.step(zero, zero, zero, zero, zero, 0.002)
+    if not isinstance(law, FeedbackLinearizationController):
+        twin.step(zero, zero, zero, zero, zero, 0.002, actuator_fault=zero, encoder_fault=zero)
 
 
 def _float_vector(value: object) -> np.ndarray:
@@ -105,6 +117,7 @@ class FeedbackLinearizationController:
         self.gain_scale = np.ones(N_JOINTS)
         self._integral = np.zeros(N_JOINTS)
         self.saturated = np.zeros(N_JOINTS, dtype=bool)
+        warm_up(self)
 
     def reset(self) -> None:
         self._integral[:] = 0.0

@@ -106,7 +106,7 @@ from sinus_fdi_observer.fuzzy import (
     table4_system,
 )
 from sinus_fdi_observer.kernels import mamdani_evaluate
-from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
+from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig, warm_up
 from sinus_ftc_controller.law_kernels import adaptive_filter, adaptive_inputs, all_finite
 from sinus_robot_sim.dynamics import PlantParams
 
@@ -162,6 +162,7 @@ class ObserverBasedFlc:
         self.flc = FeedbackLinearizationController(config, nominal)
         self.wanted: FloatArray = np.zeros(N_JOINTS)
         self.saturated: NDArray[np.bool_] = np.zeros(N_JOINTS, dtype=bool)
+        warm_up(self)
 
     @property
     def config(self) -> FlcConfig:
@@ -285,6 +286,7 @@ class AdaptiveFuzzyOflc:
         self._filtered: FloatArray | None = None
         self._gain_dt: float | None = None
         self._gain: float = 0.0
+        warm_up(self)
 
     @property
     def saturated(self) -> NDArray[np.bool_]:
