@@ -32,12 +32,11 @@ spacing s = (high - low) / (n - 1), and sigma = overlap * s / (2 sqrt(2 ln 2)): 
 overlap = 1 the full width at half maximum equals the spacing, so neighbouring sets cross
 at membership 0.5. The paper gives only "Gaussian" and the universes, not the widths.
 
-Speed: `MamdaniSystem.evaluate` for a (4,) input (four joints, one control step) takes
-about 22 us of CPU (Table 3: 24 us, Table 4: 21 us; best of 7 x 2000 calls, numpy 2.4.6,
-Python 3.11, 2-core development VM), a scalar call 17-18 us; both inputs are fuzzified in
-one pass when their tables have as many sets. scikit-fuzzy takes ~2000 times as long for
-the same numbers (`python -m sinus_bringup.benchmark perf`). That is well inside a 2 ms
-control period.
+Speed: `MamdaniSystem.evaluate` is compiled (`kernels.mamdani_evaluate`): a (4,)
+input (four joints, one control step) takes ~6.5 us, a scalar ~4.7 us (load 4 on the
+2-core development VM; as numpy it was 22 and 17-18 us idle). scikit-fuzzy takes ~10,000
+times as long for the same numbers (`python -m sinus_bringup.benchmark perf`). The numpy
+form stays as `evaluate_reference` (and `memberships` ... `aggregated`).
 
 Known behaviour of min-clipping + centroid with these sets (not engine errors: skfuzzy
 gives the same numbers, see test_fuzzy.py):
