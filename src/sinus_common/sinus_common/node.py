@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -39,7 +39,19 @@ class GraphNode(Node):
         self.published: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self._publishers_to_flush: list[Any] = []
+        self._throttled_until: dict[str, float] = {}
         self.declare_struct(params.GraphNodeConfig)
+
+    def log_throttled(self, key: str, level: str, text: str, period_s: float = 1.0) -> None:
+        """Log `text` at `level` ("info", "warning", "error") at most once per `period_s`
+        for the call site `key`. rclpy's own `throttle_duration_sec` inspects the caller's
+        frame and resolves file paths on every call, logged or not: ~1 ms, which took half
+        of a lagging bridge's CPU dropping stale messages, so it fell further behind."""
+        now = time.monotonic()
+        if now < self._throttled_until.get(key, 0.0):
+            return
+        self._throttled_until[key] = now + period_s
+        getattr(self.get_logger(), level)(text)
 
     def declare(self, name: str, default: Any, description: str, **limits: Any) -> Any:
         """Declare a parameter with a descriptor (and range) and return its value; `limits`
@@ -169,26 +181,25 @@ class GraphNode(Node):
             print(f"error: parameter stats_dir: cannot write {path}: {exc}", flush=True)
 
 
-#: Environment variable choosing the executor every node spins with: "single" (default,
-#: rclpy's SingleThreadedExecutor) or "events" (rclpy's experimental EventsExecutor).
+#: Environment variable choosing the executor every node spins with: "static" (default,
+#: sinus_common.executor.StaticExecutor), "single" (rclpy's SingleThreadedExecutor) or
+#: "events" (rclpy's experimental EventsExecutor).
 EXECUTOR_ENV = "SINUS_ROS_EXECUTOR"
-EXECUTORS = ("single", "events")
+EXECUTORS = ("static", "single", "events")
 
 
 def make_executor(kind: str | None = None) -> Any:
     """The executor a graph node spins with: `kind`, else $SINUS_ROS_EXECUTOR, else
-    "single".
+    "static".
 
-    "single" is rclpy's SingleThreadedExecutor, added to once (rclpy.spin_once(node)
-    adds and removes the node around every callback). For every wake-up it rebuilds a
-    wait set of all the node's subscriptions, timers, services and QoS event handlers:
-    half of each node's CPU and four fifths of the recorder's in a lock-step run
-    (py-spy). "events" is rclpy.experimental.EventsExecutor (C++), which runs each
-    callback as its event arrives: 92 us of CPU per JointState received here against
-    200-260 us, the five-process ring 1.6 times as fast, lock-step bags byte-identical.
-    It is not the default yet: in one of five runs with a node killed and restarted,
-    the recorder missed the plant's last 20 backbone messages (not seen with "single").
-    Callbacks run one at a time in the spinning thread with either.
+    "static" (`sinus_common.executor.StaticExecutor`) waits on one wait set built once:
+    the five-process ring 2.1 times as fast as with "single" (792 against 328-385 laps/s,
+    load 3.6-4.2). "single" is rclpy's SingleThreadedExecutor, which rebuilds a wait set
+    of every entity at every wake-up. "events" is rclpy.experimental.EventsExecutor (C++),
+    as fast as "static" (736 laps/s), but in rclpy 7.1.6 it fails on a callback that
+    takes the message info, which the plant, bridge and controller need for their
+    intruder guards: only the recorder, diagnosis and master can run on it. Callbacks run
+    one at a time in the spinning thread with all three.
     """
     choice = kind or os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
     if choice not in EXECUTORS:
@@ -197,6 +208,10 @@ def make_executor(kind: str | None = None) -> Any:
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
+    if choice == "static":
+        from sinus_common.executor import StaticExecutor
+
+        return StaticExecutor()
     return SingleThreadedExecutor()
 
 
@@ -217,34 +232,53 @@ def _request_stop(_signum: int, _frame: object) -> None:
 
 
 def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
-    """The Jazzy main(): spin until SIGINT/SIGTERM, then flush, write stats and shut down.
+    """The Jazzy main() of one node: `run_nodes` with one factory."""
+    return run_nodes([node_factory], args)
+
+
+def run_nodes(
+    node_factories: Sequence[Callable[[], GraphNode]], args: list[str] | None = None
+) -> int:
+    """Build the nodes (one process, one executor), spin until SIGINT/SIGTERM, then
+    drain, flush, write stats and shut down.
+
+    Several factories make a composed process: each node keeps its own name, parameters
+    (from the same parameter file, by node name) and topics; one thread runs all their
+    callbacks, one at a time.
 
     rclpy's own signal handler would shut the context down at once, and a publisher of a
     shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM only
-    set a flag the spin loop checks between callbacks (within 0.1 s), and every publisher
-    first waits (up to 1.5 s in all) until its reliable subscribers (the recorder among
-    them) acknowledged what it sent: a node exits within 2 s of the signal.
+    set a flag the spin loop checks between callbacks (within 0.1 s). Then the executor
+    runs what it still holds (`drain`: the events executor would otherwise drop queued
+    messages on shutdown), and every publisher waits (up to `stop_flush_s` in all) until
+    its reliable subscribers (the recorder among them) acknowledged what it sent: a node
+    exits within 2 s of the signal.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     _BUILDING.clear()
-    node: GraphNode | None = None
+    nodes: list[GraphNode] = []
     executor: Any = None
     code = 0
     try:
         _BUILDING.set()
         signal.signal(signal.SIGINT, _request_stop)
         signal.signal(signal.SIGTERM, _request_stop)
-        node = node_factory()
+        for factory in node_factories:
+            nodes.append(factory())
         # From here a signal only sets the flag: raised inside rclpy's executor
         # constructor it would leave a half-built executor whose __del__ complains.
         _BUILDING.clear()
-        node.check_overrides()
+        for node in nodes:
+            node.check_overrides()
         executor = make_executor()
-        executor.add_node(node)
-        node.get_logger().info(UP_MESSAGE)
+        for node in nodes:
+            executor.add_node(node)
+        for node in nodes:
+            node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.1)
+        drain(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
@@ -256,12 +290,32 @@ def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) ->
         if executor is not None:
             with contextlib.suppress(Exception):
                 executor.shutdown()
-        if node is not None:
-            node.flush(float(node.get_parameter("stop_flush_s").value))
+        deadline = time.monotonic() + max(
+            (float(n.get_parameter("stop_flush_s").value) for n in nodes), default=0.0
+        )
+        for node in nodes:
+            node.flush(max(0.0, deadline - time.monotonic()))
             node.write_stats()
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+#: A drained executor: this many waits in a row found nothing to run.
+DRAIN_IDLE_WAITS = 3
+DRAIN_WAIT_S = 0.02
+
+
+def drain(executor: Any, limit_s: float = 0.5) -> None:
+    """Run what the executor still holds: until DRAIN_IDLE_WAITS waits in a row of
+    DRAIN_WAIT_S each found nothing (a wait that returns early ran a callback), at most
+    `limit_s`. Timers firing meanwhile are run too; they only end the drain at its limit."""
+    end = time.monotonic() + limit_s
+    idle = 0
+    while idle < DRAIN_IDLE_WAITS and time.monotonic() < end and rclpy.ok():
+        start = time.monotonic()
+        executor.spin_once(timeout_sec=DRAIN_WAIT_S)
+        idle = idle + 1 if time.monotonic() - start >= 0.9 * DRAIN_WAIT_S else 0
 
 
 def _reason(exc: Exception, default: Any, low: float | None, high: float | None) -> str:

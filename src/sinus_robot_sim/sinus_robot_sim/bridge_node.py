@@ -114,19 +114,19 @@ class BridgeNode(GraphNode):
             JointState,
             contract.SERVO_JF.name,
             lambda msg, info: self.on_command(msg, sequence_number(info)),
-            contract.SERVO_JF.qos,
+            contract.SERVO_JF.input_qos(self.lockstep()),
         )
         self.create_subscription(
             JointState,
             contract.PLANT_MEASURED_JS.name,
             self.on_measured,
-            contract.PLANT_MEASURED_JS.qos,
+            contract.PLANT_MEASURED_JS.input_qos(self.lockstep()),
         )
         self.create_subscription(
             JointState,
             contract.MASTER_SETPOINT_JS.name,
             lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
-            contract.MASTER_SETPOINT_JS.qos,
+            contract.MASTER_SETPOINT_JS.input_qos(self.lockstep()),
         )
         self.get_logger().info(
             ready_text(config.scenario_file, faults, link_faults, config.seed, plant_file)
@@ -211,13 +211,13 @@ class BridgeNode(GraphNode):
         if topic in self.core.sender_guards:
             reason = self.core.sender(topic, seq, self.steady_ns(), self.publisher_query)
             if reason is not None:
-                self.get_logger().error(reason, throttle_duration_sec=1.0)
+                self.log_throttled("sender", "error", reason)
                 return None
         try:
             return self.core.accept(topic, msg, self.clock_ns())
         except MessageError as exc:
             self.dropped[topic] += 1
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self.log_throttled("input", "warning", str(exc))
             self.update_input_status(None)
             return None
 

@@ -96,7 +96,7 @@ class PlantNode(GraphNode):
             JointState,
             contract.PLANT_SERVO_JF.name,
             lambda msg, info: self.on_command(msg, safety.sequence_number(info)),
-            contract.PLANT_SERVO_JF.qos,
+            contract.PLANT_SERVO_JF.input_qos(self.lockstep()),
         )
         # The controller's stream, as it reaches the bridge: only who sends it matters here.
         self.create_subscription(
@@ -105,7 +105,7 @@ class PlantNode(GraphNode):
             lambda _raw, info: self.on_watched(
                 contract.SERVO_JF.name, safety.sequence_number(info)
             ),
-            contract.SERVO_JF.qos,
+            contract.SERVO_JF.input_qos(self.lockstep()),
             raw=True,
         )
         self.create_service(Trigger, contract.PLANT_START_SERVICE, self.on_start)
@@ -193,7 +193,7 @@ class PlantNode(GraphNode):
                     self.pace_timer.cancel()
             elif isinstance(action, stepper.Dropped):
                 self.dropped[action.topic] += 1
-                self.get_logger().warning(action.text, throttle_duration_sec=1.0)
+                self.log_throttled("dropped", "warning", action.text)
             else:
                 self.log(action)
 
@@ -205,7 +205,7 @@ class PlantNode(GraphNode):
         elif entry.level == "error":
             logger.error(entry.text)
         elif entry.throttled:
-            logger.warning(entry.text, throttle_duration_sec=1.0)
+            self.log_throttled("core", "warning", entry.text)
         else:
             logger.warning(entry.text)
 

@@ -38,7 +38,9 @@ Fail safe:
   awaited step is braked when its command arrives, so the pace stays); `plant: commands`
   is ERROR naming the node, with `detected_wall_time` and `named_wall_time`.
 
-Diagnostics: `plant: commands` and `plant: input`, at once on a change of level and
+Diagnostics: `plant: commands` and `plant: input` (and in real time `plant: timing`:
+achieved rate, late fraction, command latency; `sinus_common.timing`), at once on a
+change of level and
 every `diagnostics_period_s` of the plant's time, stamped with it (lock-step: the stamp
 of the last step taken, published before the next state). Their values depend on the
 wall clock only when they are not OK, so a healthy lock-step run publishes the same
@@ -58,6 +60,7 @@ from sinus_common import contract, safety
 from sinus_common.gates import InputGate, PhysicalRange, counts
 from sinus_common.joints import N_JOINTS
 from sinus_common.reading import MessageError, stamp_ns
+from sinus_common.timing import LoopTiming
 from sinus_robot_sim.params import PlantConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +69,9 @@ FloatArray = npt.NDArray[np.float64]
 WATCHED_TOPICS = (contract.PLANT_SERVO_JF.name, contract.SERVO_JF.name)
 COMMANDS_STATUS = "plant: commands"
 INPUT_STATUS = "plant: input"
+TIMING_STATUS = "plant: timing"
+#: Real time: a late timer integrates at most this many periods at once (100 ms at 500 Hz).
+MAX_CATCH_UP_PERIODS = 50
 
 #: (name, level, message, values) of one diagnostic status.
 Status = tuple[str, int, str, dict[str, object]]
@@ -167,6 +173,11 @@ class PlantStepper:
         self.step_index = 0
         self.started = False
         self.done = False
+        # Real time: where the integration has got to [ns of the node clock], and the
+        # periods a late timer integrated at once or had to drop.
+        self.stepped_until_ns: int | None = None
+        self.caught_up_periods = 0
+        self.dropped_periods = 0
         # Real time: the latest good command, and whether one came (since an intruder).
         self.command: FloatArray = np.zeros(N_JOINTS)
         self.got_command = False
@@ -174,6 +185,9 @@ class PlantStepper:
         self.braked_steps = 0
         self.ignored_commands = 0  # good commands ignored while an intruder publishes
         self.diag_period_ns = round(config.diagnostics_period_s * 1e9)
+        # Real time: the achieved rate and the commands that came too late for the step
+        # after the state they answer (`plant: timing`); lock-step has no deadlines.
+        self.timing = None if lockstep else LoopTiming(step_period_ns)
         self.next_diagnostics_ns = 0
         self.last_diagnostics_key: tuple[object, ...] | None = None
 
@@ -248,6 +262,8 @@ class PlantStepper:
         else:
             self.command = values["effort"]
             self.got_command = True
+            if self.timing is not None:
+                self.timing.answer(t, _clock(now))
             if self.watchdog.feed(_clock(now)):
                 out.append(Log("info", "commands are back"))
         return out
@@ -324,16 +340,37 @@ class PlantStepper:
             out.append(Pace(False))
 
     def on_timer(self, now: Now) -> list[Action]:
-        """Real time: one step with the latest command, braked without a fresh one."""
+        """Real time: the periods since the last step with the latest command, braked
+        without a fresh one, then the state.
+
+        Physics does not wait for the software: a timer that fires late (a loaded
+        machine) integrates every period that has passed since the last step (at most
+        MAX_CATCH_UP_PERIODS; beyond, the rest is dropped and counted), so the slave's time
+        stays the wall clock's and a lagging loop shows as late commands, not as a slave
+        that moves in slow motion."""
         clock_ns = _clock(now)
         stale = self.watchdog.check(clock_ns) or not self.got_command
         out: list[Action] = []
-        if stale or self.intruded:
-            out.append(Step(None))
-            self.braked_steps += 1
+        if self.stepped_until_ns is None:
+            periods = 1
+            self.stepped_until_ns = clock_ns
         else:
-            out.append(Step(self.command))
+            periods = max(1, (clock_ns - self.stepped_until_ns) // self.dt_ns)
+            if periods > MAX_CATCH_UP_PERIODS:
+                self.dropped_periods += periods - MAX_CATCH_UP_PERIODS
+                self.stepped_until_ns = clock_ns - MAX_CATCH_UP_PERIODS * self.dt_ns
+                periods = MAX_CATCH_UP_PERIODS
+            self.stepped_until_ns += periods * self.dt_ns
+        self.caught_up_periods += periods - 1
+        for _ in range(periods):
+            if stale or self.intruded:
+                out.append(Step(None))
+                self.braked_steps += 1
+            else:
+                out.append(Step(self.command))
         self.step_index += 1
+        if self.timing is not None:
+            self.timing.step(clock_ns, clock_ns)
         out.append(PublishState(clock_ns, self.step_index))
         self._diagnostics(clock_ns, now, out)
         return out
@@ -425,6 +462,7 @@ class PlantStepper:
             self.commands_level(),
             safety.WARN if self.gate.dropped else safety.OK,
             tuple(self.intruders.names()),
+            None if self.timing is None else self.timing.level(),
         )
         if key == self.last_diagnostics_key and t < self.next_diagnostics_ns:
             return
@@ -433,7 +471,13 @@ class PlantStepper:
         silence_now = now.wall_ns if self.lockstep else t
         commands = (COMMANDS_STATUS, *self.commands_status(now.wall_ns, silence_now))
         gate = (INPUT_STATUS, *safety.status_of_gates([self.gate]))
-        out.append(PublishDiagnostics(t, (commands, gate)))
+        statuses: tuple[Status, ...] = (commands, gate)
+        if self.timing is not None:
+            level, text, values = self.timing.status()
+            values["caught_up_periods"] = self.caught_up_periods
+            values["dropped_periods"] = self.dropped_periods
+            statuses = (*statuses, (TIMING_STATUS, level, text, values))
+        out.append(PublishDiagnostics(t, statuses))
 
     def stats(self) -> dict[str, object]:
         """The safety counts the node adds to its run statistics."""
@@ -442,6 +486,8 @@ class PlantStepper:
             "braked_steps": self.braked_steps,
             "ignored_commands": self.ignored_commands,
             "watchdog_trips": self.watchdog.trips,
+            "caught_up_periods": self.caught_up_periods,
+            "dropped_periods": self.dropped_periods,
             "intruders_seen": [n for w in self.intruders.watches.values() for n in w.history],
             "intruder_messages_refused": sum(g.foreign for g in self.intruders.guards.values()),
         }
