@@ -18,7 +18,9 @@ from sinus_common import contract
 
 KILL_S = 1.5
 RESTART_AFTER_S = 0.5
-DURATION_S = 4.0
+# Long enough that the restarted observer is back with time to spare: it takes seconds
+# of wall time to come up (its model, its compiled kernels), and lock-step time runs on.
+DURATION_S = 6.0
 STALE = "observer estimates stale: FLC on the measurement"
 
 

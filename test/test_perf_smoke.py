@@ -53,7 +53,9 @@ def test_every_headline_figure_is_there_and_finite(report: dict[str, Any]) -> No
         assert finite(report[key]), key
     assert report["ring_floor_steps_per_s"] > 0
     assert report["ring"]["laps"] == 200
-    assert set(report["layouts"]) == {"per-node", "composed"}
+    from sinus_bringup.run.graph import LAYOUTS
+
+    assert set(report["layouts"]) == set(LAYOUTS)  # every layout, by default
     for layout, section in report["layouts"].items():
         assert finite(section["lockstep"]["steps_per_s"]), layout
         rt = section["realtime"]["500"]

@@ -221,14 +221,27 @@ _BUILDING = threading.Event()  # the node is being built: a signal ends it at on
 UP_MESSAGE = "up: spinning until SIGINT or SIGTERM"
 
 
-def _request_stop(_signum: int, _frame: object) -> None:
+def _request_stop(_signum: int, frame: Any) -> None:
     # While spinning, only a flag: an exception raised from a signal handler can land
     # inside rclpy's native code (taking a message) and come out as an unrelated
     # RuntimeError. While the node is still being built (loading models, solving for
-    # gains: seconds on a loaded machine), stop at once.
+    # gains: seconds on a loaded machine), stop at once, unless the signal came inside
+    # numba's machinery (loading the compiled kernels): there it lands in a callback from
+    # native code, which would swallow it and print a traceback; the flag ends the node
+    # as soon as it is built.
     _STOP.set()
-    if _BUILDING.is_set():
+    if _BUILDING.is_set() and not _in_native_callback(frame):
         raise KeyboardInterrupt
+
+
+def _in_native_callback(frame: Any) -> bool:
+    """True when `frame` runs inside numba or llvmlite (their callbacks from C)."""
+    while frame is not None:
+        name = frame.f_code.co_filename
+        if "/llvmlite/" in name or "/numba/" in name:
+            return True
+        frame = frame.f_back
+    return False
 
 
 def run(node_factory: Callable[[], GraphNode], args: list[str] | None = None) -> int:
