@@ -8,13 +8,12 @@ import os
 import numpy as np
 import pytest
 
+from sinus_bringup.analysis.realtime import answer_stats, percentile
 from sinus_bringup.bench.perf import (
-    answer_stats,
     cpu_seconds,
     lookup,
     markdown,
     outputs_agree,
-    percentile,
     rate_from_progress,
     target_met,
 )

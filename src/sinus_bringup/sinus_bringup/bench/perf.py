@@ -76,7 +76,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from sinus_bringup.analysis.realtime import AnswerStats, answer_stats, percentile  # noqa: F401
 from sinus_bringup.reports.cells import cell
 from sinus_bringup.run.graph import LAYOUTS
 from sinus_fdi_observer.fuzzy_reference import ANTECEDENT_SAMPLES, skfuzzy_system
