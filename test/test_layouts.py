@@ -21,6 +21,7 @@ RUN = (
 )
 per_node_run = run_fixture("layouts", "per_node", *RUN, "--layout", "per-node")
 composed_run = run_fixture("layouts", "composed", *RUN, "--layout", "composed")
+loop_run = run_fixture("layouts", "loop", *RUN, "--layout", "loop")
 
 _TYPES = get_typestore(Stores.ROS2_JAZZY)
 
@@ -65,11 +66,11 @@ def test_composed_runs_the_graph_in_fewer_processes(
     assert seen >= set(NODE_NAMES)
 
 
-def test_lockstep_bags_are_the_same_in_both_layouts(
-    per_node_run: tuple[Path, dict[str, Any]], composed_run: tuple[Path, dict[str, Any]]
+def assert_same_run(
+    first_run: tuple[Path, dict[str, Any]], second_run: tuple[Path, dict[str, Any]]
 ) -> None:
-    first = payloads(per_node_run[0] / "bag")
-    second = payloads(composed_run[0] / "bag")
+    first = payloads(first_run[0] / "bag")
+    second = payloads(second_run[0] / "bag")
     assert first.keys() == second.keys()
     for topic in first:
         if topic == contract.DIAGNOSTICS.name:
@@ -78,7 +79,25 @@ def test_lockstep_bags_are_the_same_in_both_layouts(
             assert sorted(first[topic]) == sorted(second[topic]), topic
         else:
             assert first[topic] == second[topic], topic
-    assert per_node_run[1]["tip_error_mm"] == composed_run[1]["tip_error_mm"]
+    assert first_run[1]["tip_error_mm"] == second_run[1]["tip_error_mm"]
+
+
+def test_lockstep_bags_are_the_same_in_both_layouts(
+    per_node_run: tuple[Path, dict[str, Any]], composed_run: tuple[Path, dict[str, Any]]
+) -> None:
+    assert_same_run(per_node_run, composed_run)
+
+
+def test_lockstep_bags_are_the_same_with_the_loop_handed_over_in_process(
+    per_node_run: tuple[Path, dict[str, Any]], loop_run: tuple[Path, dict[str, Any]]
+) -> None:
+    """In `--layout loop` the loop's messages go from node to node by direct call
+    (`sinus_common.node.link_local`); the recorder still gets every one over DDS, and
+    the run is the same, message for message."""
+    assert_same_run(per_node_run, loop_run)
+    stats = json.loads((loop_run[0] / "stats" / "controller.json").read_text())
+    assert contract.MEASURED_JS.name in stats["local_inputs"]
+    assert loop_run[1]["lost"] == 0
 
 
 def test_a_kill_takes_down_the_nodes_sharing_the_process(tmp_path: Path) -> None:

@@ -162,6 +162,27 @@ def test_realtime_the_slave_follows_and_the_loop_says_how_it_keeps_time(
     assert not {"plant: timing", "controller: timing"} & lock_statuses
 
 
+def test_realtime_at_500_hz_with_the_loop_in_one_process(tmp_path: Path) -> None:
+    """Real time at 500 Hz in `--layout loop` (plant, bridge, diagnosis and controller
+    in one process, their messages handed over in-process; SCHED_FIFO where allowed):
+    the slave follows as in lock-step (tip error against the same seed), nearly every
+    state is answered within its period, and nothing is lost. The benchmark's figures
+    (benchmark perf) are stricter; these bounds hold on a loaded machine too."""
+    args = ("--scenario", "normal", "--duration", "4", "--seed", str(SEED), "--layout", "loop")
+    lock = finished_run(tmp_path / "lock", *args)
+    summary = finished_run(tmp_path / "rt", *args, "--mode", "realtime")
+    assert summary["lost"] == 0
+    rt = summary["realtime"]
+    assert rt["rate_hz"] == 500.0
+    assert rt["plant"]["steps_per_s"] >= 0.8 * 500.0
+    assert rt["on_time_fraction"] >= 0.9, rt
+    tip, lock_tip = summary["tip_error_mm"], lock["tip_error_mm"]
+    assert tip["mean"] < max(10 * lock_tip["mean"], 1.0) and tip["max"] < 10.0, (tip, lock_tip)
+    log = (tmp_path / "rt" / "logs" / "loop.log").read_text()
+    assert "in-process: /slave/measured_js -> diagnosis, controller" in log
+    assert "scheduling: SCHED_FIFO" in log  # taken or refused, the log says which
+
+
 def status_arrays_of(bag: Path) -> list[Any]:
     return [msg for _t, _ts, msg in read_messages(bag, [contract.DIAGNOSTICS.name])]
 

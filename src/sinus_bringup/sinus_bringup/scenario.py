@@ -29,6 +29,7 @@ from sinus_bringup.run.options import (
     RESTARTABLE,
     RunOptions,
     add_layout_argument,
+    add_rt_priority_argument,
 )
 from sinus_bringup.run.processes import OrchestrationError
 from sinus_common import contract
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, required=True, help="run directory to create")
     parser.add_argument("--mode", default="lockstep", choices=MODES)
     add_layout_argument(parser)
+    add_rt_priority_argument(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -120,6 +122,7 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         out=a.out,
         mode=a.mode,
         layout=a.layout,
+        rt_priority=a.rt_priority,
         seed=a.seed,
         rate_hz=a.rate,
         quiet=a.quiet,

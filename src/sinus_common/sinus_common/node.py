@@ -7,13 +7,17 @@ recorded; nodes write those counts to `<stats_dir>/<node>.json` when they stop.
 from __future__ import annotations
 
 import contextlib
+import gc
+import inspect
 import json
 import os
 import signal
+import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -22,13 +26,152 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from sinus_common import params
 from sinus_common.contract import Topic
 
 T = TypeVar("T")
+
+#: A local reader: called with a message and its publisher's sequence number (1, 2, ...).
+LocalReader = Callable[[Any, int], None]
+
+
+@dataclass
+class _Input:
+    """A subscription made with `GraphNode.subscribe_input`: its topic, the DDS
+    subscription, and how to hand the node a message delivered in-process."""
+
+    topic: str
+    subscription: Any
+    call: LocalReader
+
+
+class LocalDelivery:
+    """Messages between the nodes of one process, handed over by direct call.
+
+    A message published by one node of the process to a topic another node of the
+    process reads is queued for that reader and delivered, in publication order, by the
+    outermost `send` of the thread (a reader that publishes in its callback queues more
+    instead of recursing: in lock-step the plant's step k+1 comes from the command of
+    step k, so the chain would otherwise recurse once per step). The message object is
+    the published one: readers must not change it (none of the graph's nodes do; they
+    build new messages). The recorder, in its own process, and any other process still
+    get every message through the middleware.
+    """
+
+    def __init__(self) -> None:
+        self._queue: deque[tuple[LocalReader, Any, int]] = deque()
+        self._sending = False
+
+    def send(self, readers: Sequence[LocalReader], msg: Any, seq: int) -> None:
+        queue = self._queue
+        for reader in readers:
+            queue.append((reader, msg, seq))
+        if self._sending:
+            return
+        self._sending = True
+        try:
+            while queue:
+                reader, queued, number = queue.popleft()
+                reader(queued, number)
+        except BaseException:
+            queue.clear()
+            raise
+        finally:
+            self._sending = False
+
+
+def link_local(nodes: Sequence[GraphNode]) -> dict[str, list[str]]:
+    """Wire the nodes of one process to each other in-process (`LocalDelivery`).
+
+    For every input a node made with `subscribe_input` on a topic another of `nodes`
+    publishes, the DDS subscription is destroyed and the publisher hands its messages to
+    the reader directly: a topic written inside the process is read only from there.
+    Another process publishing on it is an intruder; the plant's and controller's
+    graph polls name it and hold, as they do for one whose messages they receive, and
+    its messages never reach the reader. Returns topic -> the nodes reading it locally.
+    """
+    delivery = LocalDelivery()
+    linked: dict[str, list[str]] = {}
+    for reader in nodes:
+        for entry in list(reader._inputs):
+            writers = [w for w in nodes if w is not reader and entry.topic in w._local_readers]
+            if not writers:
+                continue
+            reader.destroy_subscription(entry.subscription)
+            reader._inputs.remove(entry)
+            for writer in writers:
+                writer._local_readers[entry.topic].append(entry.call)
+                writer._delivery = delivery
+            reader.local_inputs.append(entry.topic)
+            linked.setdefault(entry.topic, []).append(reader.get_name())
+    return linked
+
+
+def _takes_info(callback: Callable[..., Any]) -> bool:
+    """Whether rclpy would hand `callback` the message info (it takes two arguments)."""
+    try:
+        inspect.signature(callback).bind(object())
+        return False
+    except TypeError:
+        return True
+
+
+class NodeLogger:
+    """A node's logger that costs microseconds, not milliseconds.
+
+    rclpy's logger finds its caller with `inspect.getframeinfo`, which reads the
+    caller's source file: 1-3 ms a line (py-spy), taken from the control loop each time
+    a node logs a hold or a recovery. This one names the caller from the frame alone
+    (function, file, line, as rclpy's does) and hands the line to rcutils directly; a
+    call with rclpy's filters (`throttle_duration_sec`, `once`, `skip_first`) goes to
+    rclpy's logger, which implements them.
+    """
+
+    def __init__(self, logger: Any) -> None:
+        self._logger = logger
+        self.name = logger.name
+
+    def __getattr__(self, attr: str) -> Any:  # set_level, get_child, ...: rclpy's
+        return getattr(self._logger, attr)
+
+    def _log(self, severity: LoggingSeverity, message: str, kwargs: dict[str, Any]) -> bool:
+        if kwargs:
+            return bool(self._logger.log(message, severity, **kwargs))
+        if not self._logger.is_enabled_for(severity):
+            return False
+        frame = sys._getframe(2)
+        _rclpy.rclpy_logging_rcutils_log(
+            severity,
+            self.name,
+            message,
+            frame.f_code.co_name,
+            frame.f_code.co_filename,
+            frame.f_lineno,
+        )
+        return True
+
+    def debug(self, message: str, **kwargs: Any) -> bool:
+        return self._log(LoggingSeverity.DEBUG, message, kwargs)
+
+    def info(self, message: str, **kwargs: Any) -> bool:
+        return self._log(LoggingSeverity.INFO, message, kwargs)
+
+    def warning(self, message: str, **kwargs: Any) -> bool:
+        return self._log(LoggingSeverity.WARN, message, kwargs)
+
+    warn = warning
+
+    def error(self, message: str, **kwargs: Any) -> bool:
+        return self._log(LoggingSeverity.ERROR, message, kwargs)
+
+    def fatal(self, message: str, **kwargs: Any) -> bool:
+        return self._log(LoggingSeverity.FATAL, message, kwargs)
 
 
 class GraphNode(Node):
@@ -40,7 +183,18 @@ class GraphNode(Node):
         self.dropped: Counter[str] = Counter()
         self._publishers_to_flush: list[Any] = []
         self._throttled_until: dict[str, float] = {}
+        # In-process delivery (`link_local`): per published topic, the readers of the
+        # same process; the inputs that may be linked; the topics read in-process.
+        self._local_readers: dict[str, list[LocalReader]] = {}
+        self._inputs: list[_Input] = []
+        self._delivery: LocalDelivery | None = None
+        self.local_inputs: list[str] = []
+        self._fast_logger = NodeLogger(super().get_logger())
         self.declare_struct(params.GraphNodeConfig)
+
+    def get_logger(self) -> Any:
+        """The node's logger (`NodeLogger`: rclpy's, without reading source files)."""
+        return self._fast_logger
 
     def log_throttled(self, key: str, level: str, text: str, period_s: float = 1.0) -> None:
         """Log `text` at `level` ("info", "warning", "error") at most once per `period_s`
@@ -134,13 +288,44 @@ class GraphNode(Node):
         publisher = self.create_publisher(msg_cls, topic.name, topic.qos if qos is None else qos)
         name = topic.name
         counts = self.published
+        readers = self._local_readers.setdefault(name, [])  # filled by link_local
 
         def publish(msg: Any) -> None:
             publisher.publish(msg)
             counts[name] += 1
+            if readers:
+                self._delivery.send(readers, msg, counts[name])  # type: ignore[union-attr]
 
         self._publishers_to_flush.append(publisher)
         return publish
+
+    def subscribe_input(
+        self,
+        msg_cls: type,
+        topic: str,
+        callback: Callable[..., None],
+        qos: Any,
+        *,
+        raw: bool = False,
+    ) -> Any:
+        """`create_subscription`, for an input another node of the same process may
+        publish: `link_local` then hands its messages over in-process instead. The
+        callback gets what rclpy would give it: the message (serialised when `raw`), and
+        when it takes two arguments a message info holding the publication sequence
+        number (the publisher's count, 1, 2, ..., as DDS numbers a writer's messages)."""
+        subscription = self.create_subscription(msg_cls, topic, callback, qos, raw=raw)
+        with_info = _takes_info(callback)
+
+        def call(msg: Any, seq: int) -> None:
+            payload = serialize_message(msg) if raw else msg
+            if with_info:
+                info = {"publication_sequence_number": seq, "reception_sequence_number": seq}
+                callback(payload, info)
+            else:
+                callback(payload)
+
+        self._inputs.append(_Input(topic, subscription, call))
+        return subscription
 
     def flush(self, timeout_s: float = 1.5) -> None:
         """Wait until every reliable subscriber acknowledged what this node published, at
@@ -157,6 +342,15 @@ class GraphNode(Node):
         """True when the graph runs on the plant's /clock (use_sim_time)."""
         return bool(self.get_parameter("use_sim_time").value)
 
+    def node_clock_ns(self) -> int:
+        """The node's clock [ns]: with use_sim_time the ROS time of /clock; else the
+        system clock, read directly (what rclpy's ROS clock reads then, without the two
+        Time objects its `now()` builds at each call: the loop reads it a dozen times a
+        step)."""
+        if self._time_source.ros_time_is_active:
+            return int(self.get_clock().now().nanoseconds)
+        return time.time_ns()
+
     def write_stats(self) -> None:
         directory = str(self.get_parameter("stats_dir").value)
         if not directory:
@@ -168,6 +362,7 @@ class GraphNode(Node):
                 "node": self.get_name(),
                 "published": dict(self.published),
                 "dropped": dict(self.dropped),
+                "local_inputs": sorted(self.local_inputs),
             },
             indent=2,
             sort_keys=True,
@@ -215,6 +410,67 @@ def make_executor(kind: str | None = None) -> Any:
     return SingleThreadedExecutor()
 
 
+#: Environment variable asking a node process for SCHED_FIFO at this priority (1-99),
+#: set by the orchestration for real-time runs (`run.launch.process_priority`).
+RT_PRIORITY_ENV = "SINUS_RT_PRIORITY"
+
+
+def take_rt_priority(environ: Any = os.environ) -> str | None:
+    """SCHED_FIFO for this process at $SINUS_RT_PRIORITY, before rclpy starts its
+    threads (they inherit it). Returns what to log: None when not asked, else the
+    priority taken or why not (no CAP_SYS_NICE: the process runs normally; a control
+    loop's thread is scheduled this way where it can be, as ros2_control's is)."""
+    text = environ.get(RT_PRIORITY_ENV, "")
+    if not text:
+        return None
+    try:
+        priority = int(text)
+        if not 1 <= priority <= 99:
+            raise ValueError
+    except ValueError:
+        return f"{RT_PRIORITY_ENV}={text!r} is not a priority 1-99: normal scheduling"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"SCHED_FIFO {priority} refused ({exc.strerror}): normal scheduling"
+    return f"SCHED_FIFO at priority {priority}"
+
+
+def load_compiled_kernels(prefix: str = "sinus_") -> int:
+    """Load, now, every compiled numba kernel the on-disk cache holds for the loaded
+    modules named `prefix`*; returns how many were loaded.
+
+    numba loads a cached kernel at its first call: 10-50 ms (py-spy: `unserialize_library`,
+    `get_function_address`) taken from the control loop the first time a path runs (a
+    fault's onset, an identification). A node loads them before it spins instead. Only
+    entries made by this source on this machine are loaded (numba's own index key); a
+    kernel never compiled here is compiled at its first call, as before. numba internals
+    (numba 0.68, pinned): a failure here costs only the warm-up.
+    """
+    try:
+        from numba.core.registry import CPUDispatcher
+    except ImportError:
+        return 0
+    loaded = 0
+    for name, module in list(sys.modules.items()):
+        if not name.startswith(prefix) or module is None:
+            continue
+        for obj in list(vars(module).values()):
+            if not isinstance(obj, CPUDispatcher) or obj._cache is None:
+                continue
+            try:
+                index = obj._cache._cache_file._load_index()
+                codegen = obj.targetctx.codegen()
+                for key in index:
+                    sig = key[0]
+                    if obj._cache._index_key(sig, codegen) == key:
+                        obj.compile(sig)
+                        loaded += 1
+            except Exception:
+                continue
+    return loaded
+
+
 _STOP = threading.Event()
 _BUILDING = threading.Event()  # the node is being built: a signal ends it at once
 #: Logged once a node is built and spinning (tests and tools wait for it).
@@ -257,7 +513,8 @@ def run_nodes(
 
     Several factories make a composed process: each node keeps its own name, parameters
     (from the same parameter file, by node name) and topics; one thread runs all their
-    callbacks, one at a time.
+    callbacks, one at a time, and what one of them publishes to another's input goes
+    over in-process (`link_local`), not through the middleware and the executor.
 
     rclpy's own signal handler would shut the context down at once, and a publisher of a
     shut-down context can no longer wait for its subscribers. So SIGINT and SIGTERM only
@@ -267,6 +524,7 @@ def run_nodes(
     its reliable subscribers (the recorder among them) acknowledged what it sent: a node
     exits within 2 s of the signal.
     """
+    scheduling = take_rt_priority()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     _BUILDING.clear()
@@ -284,9 +542,21 @@ def run_nodes(
         _BUILDING.clear()
         for node in nodes:
             node.check_overrides()
+        for topic, readers in link_local(nodes).items():
+            nodes[0].get_logger().info(f"in-process: {topic} -> {', '.join(readers)}")
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
+        kernels = load_compiled_kernels()
+        if kernels:
+            nodes[0].get_logger().info(f"{kernels} compiled kernels loaded from the cache")
+        # What the build made (modules, models, compiled kernels) lives as long as the
+        # process: out of the collector's sight, a full collection no longer walks it
+        # (5-30 ms pauses of the loop otherwise).
+        gc.collect()
+        gc.freeze()
+        if scheduling is not None:
+            nodes[0].get_logger().info(f"scheduling: {scheduling}")
         for node in nodes:
             node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():

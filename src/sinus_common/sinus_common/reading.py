@@ -7,6 +7,7 @@ building messages is `sinus_common.conversions`.
 
 from __future__ import annotations
 
+from math import isfinite
 from typing import Any
 
 import numpy as np
@@ -30,17 +31,22 @@ def joint_vector(msg: Any, channel: str, topic: str) -> np.ndarray:
 
     Raises MessageError when the names, the length or the values are unusable.
     """
-    names = list(msg.name)
-    values = list(getattr(msg, channel))
+    names = msg.name
+    values = getattr(msg, channel)
     if len(values) != len(JOINT_NAMES):
         raise MessageError(
             f"{topic}: {channel} has {len(values)} values, expected {len(JOINT_NAMES)}"
         )
-    if names != list(JOINT_NAMES):
+    if names != _NAMES:
+        names = list(names)
         if sorted(names) != sorted(JOINT_NAMES):
-            raise MessageError(f"{topic}: joint names {names} are not {list(JOINT_NAMES)}")
+            raise MessageError(f"{topic}: joint names {names} are not {_NAMES}")
         values = [values[names.index(n)] for n in JOINT_NAMES]
-    out = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(out)):
-        raise MessageError(f"{topic}: {channel} holds a non-finite value: {values}")
-    return out
+    # Four Python floats: a plain loop is several times cheaper than numpy's reductions.
+    for x in values:
+        if not isfinite(x):
+            raise MessageError(f"{topic}: {channel} holds a non-finite value: {list(values)}")
+    return np.array(values, dtype=float)
+
+
+_NAMES = list(JOINT_NAMES)

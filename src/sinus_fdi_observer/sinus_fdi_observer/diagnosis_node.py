@@ -91,13 +91,13 @@ class DiagnosisNode(GraphNode):
         self.pub_residuals = self.counted_publisher(contract.FDI_RESIDUALS, JointState)
         self.pub_thresholds = self.counted_publisher(contract.FDI_THRESHOLDS, JointState)
         self.pub_diag = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
-        self.create_subscription(
+        self.subscribe_input(
             JointState,
             contract.MEASURED_JS.name,
             self.on_measured,
             self._input_qos(contract.MEASURED_JS),
         )
-        self.create_subscription(
+        self.subscribe_input(
             JointState, contract.SERVO_JF.name, self.on_command, self._input_qos(contract.SERVO_JF)
         )
 
@@ -173,7 +173,7 @@ class DiagnosisNode(GraphNode):
         self.process()
 
     def _clock_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        return self.node_clock_ns()
 
     def _diagnostic_array(self, header_ns: int, statuses: Iterable[Status]) -> DiagnosticArray:
         array = DiagnosticArray()

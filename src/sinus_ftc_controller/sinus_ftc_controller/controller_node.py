@@ -114,10 +114,10 @@ class ControllerNode(GraphNode):
 
     def subscribe(self, topic: contract.Topic, callback: Any, *, raw: bool = False) -> None:
         qos = topic.input_qos(self.is_lockstep)
-        self.create_subscription(JointState, topic.name, callback, qos, raw=raw)
+        self.subscribe_input(JointState, topic.name, callback, qos, raw=raw)
 
     def _node_clock_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        return self.node_clock_ns()
 
     def accept(self, gate: InputGate, msg: JointState) -> tuple[int, dict[str, np.ndarray]] | None:
         """The gate's (stamp, channels), or None for a bad message (dropped, logged)."""

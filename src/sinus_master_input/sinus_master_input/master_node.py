@@ -95,7 +95,7 @@ class MasterNode(GraphNode):
         self.tick(stamp_ns(msg.clock))
 
     def on_timer(self) -> None:
-        self.tick(self.get_clock().now().nanoseconds)
+        self.tick(self.node_clock_ns())
 
     def tick(self, t_ns: int) -> None:
         if self.joy is not None:

@@ -110,19 +110,19 @@ class BridgeNode(GraphNode):
             self.link_timer = self.create_timer(
                 config.link_timer_s, self.on_link_timer, autostart=False
             )
-        self.create_subscription(
+        self.subscribe_input(
             JointState,
             contract.SERVO_JF.name,
             lambda msg, info: self.on_command(msg, sequence_number(info)),
             contract.SERVO_JF.input_qos(self.lockstep()),
         )
-        self.create_subscription(
+        self.subscribe_input(
             JointState,
             contract.PLANT_MEASURED_JS.name,
             self.on_measured,
             contract.PLANT_MEASURED_JS.input_qos(self.lockstep()),
         )
-        self.create_subscription(
+        self.subscribe_input(
             JointState,
             contract.MASTER_SETPOINT_JS.name,
             lambda msg, info: self.on_setpoint(msg, sequence_number(info)),
@@ -138,7 +138,7 @@ class BridgeNode(GraphNode):
         return self.core.withheld
 
     def clock_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        return self.node_clock_ns()
 
     # --- the three streams ----------------------------------------------------------------
 

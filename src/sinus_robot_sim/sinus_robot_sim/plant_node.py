@@ -76,7 +76,7 @@ class PlantNode(GraphNode):
         # epoch) dates detections, clock_ns is the node's clock in real time.
         self.wall_clock: Callable[[], float] = time.monotonic
         self.intruder_clock: Callable[[], float] = time.time
-        self.clock_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
+        self.clock_ns: Callable[[], int] = self.node_clock_ns
         self.publisher_query: safety.PublisherQuery = safety.publisher_names(self)
         self.core = PlantStepper(
             config,
@@ -92,14 +92,14 @@ class PlantNode(GraphNode):
         self.pub_cp = self.counted_publisher(contract.PLANT_MEASURED_CP, PoseStamped)
         self.pub_backbone = self.counted_publisher(contract.PLANT_BACKBONE, MarkerArray)
         self.pub_diag = self.counted_publisher(contract.DIAGNOSTICS, DiagnosticArray)
-        self.create_subscription(
+        self.subscribe_input(
             JointState,
             contract.PLANT_SERVO_JF.name,
             lambda msg, info: self.on_command(msg, safety.sequence_number(info)),
             contract.PLANT_SERVO_JF.input_qos(self.lockstep()),
         )
         # The controller's stream, as it reaches the bridge: only who sends it matters here.
-        self.create_subscription(
+        self.subscribe_input(
             JointState,
             contract.SERVO_JF.name,
             lambda _raw, info: self.on_watched(

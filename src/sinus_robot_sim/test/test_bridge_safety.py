@@ -153,7 +153,7 @@ def test_real_time_delays_each_setpoint_until_its_stamp_plus_transit(
     bridge = captured_bridge(scenario_file=path, use_sim_time=False)
     t0 = 1_765_000_000 * S
     clock = FakeClock(t0)
-    bridge.node.get_clock = lambda: clock  # type: ignore[method-assign]
+    bridge.node.node_clock_ns = lambda: clock.ns  # type: ignore[method-assign]
     timer = bridge.node.link_timer
     assert timer is not None and timer.is_canceled()
     first = bridge.setpoint(t0)  # scenario time 0 (real time counts from the first message)

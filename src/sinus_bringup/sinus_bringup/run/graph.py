@@ -72,8 +72,35 @@ EXPECTED_GRAPH = {
 }
 
 
-def expected_graph(*, lockstep: bool, observer_based: bool) -> dict[str, tuple[int, int]]:
-    """EXPECTED_GRAPH for a run in this mode with this kind of controller."""
+# The loop's inputs (`GraphNode.subscribe_input`): per topic, the node writing it and the
+# nodes reading it. In a process holding the writer, a reader reads it in-process
+# (`sinus_common.node.link_local`): no DDS subscription of its own.
+LOOP_INPUTS: dict[str, tuple[str, tuple[str, ...]]] = {
+    contract.PLANT_MEASURED_JS.name: ("plant", ("bridge",)),
+    contract.MEASURED_JS.name: ("bridge", ("diagnosis", "controller")),
+    contract.SERVO_JF.name: ("controller", ("bridge", "diagnosis", "plant")),
+    contract.PLANT_SERVO_JF.name: ("bridge", ("plant",)),
+    contract.SLAVE_SETPOINT_JS.name: ("bridge", ("controller",)),
+    contract.MASTER_SETPOINT_JS.name: ("master", ("bridge", "controller")),
+    contract.FDI_STATE_ESTIMATE.name: ("diagnosis", ("controller",)),
+    contract.FDI_SENSOR_FAULT_ESTIMATE.name: ("diagnosis", ("controller",)),
+}
+
+
+def in_process_readers(layout: str, topic: str) -> tuple[str, ...]:
+    """The nodes reading `topic` in-process in `layout` (sharing its writer's process)."""
+    if topic not in LOOP_INPUTS:
+        return ()
+    writer, readers = LOOP_INPUTS[topic]
+    beside = process_of(layout, writer)[1]
+    return tuple(r for r in readers if r in beside)
+
+
+def expected_graph(
+    *, lockstep: bool, observer_based: bool, layout: str = DEFAULT_LAYOUT
+) -> dict[str, tuple[int, int]]:
+    """EXPECTED_GRAPH for a run in this mode with this kind of controller, less the
+    subscriptions that `layout` replaces by in-process delivery (the recorder's stays)."""
     expected = dict(EXPECTED_GRAPH)
     if not lockstep:
         del expected[contract.CLOCK.name]  # real time runs on the system clock
@@ -83,4 +110,7 @@ def expected_graph(*, lockstep: bool, observer_based: bool) -> dict[str, tuple[i
         for topic in (contract.FDI_STATE_ESTIMATE.name, contract.FDI_SENSOR_FAULT_ESTIMATE.name):
             publishers, subscribers = expected[topic]
             expected[topic] = (publishers, max(subscribers, 2))
+    for topic, (publishers, subscribers) in expected.items():
+        local = len(in_process_readers(layout, topic))
+        expected[topic] = (publishers, max(1, subscribers - local))
     return expected

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from sinus_bringup.run.graph import DEFAULT_LAYOUT, LAYOUTS, NODES
 from sinus_bringup.run.graph_node import OrchestratorNode
+from sinus_bringup.run.options import RT_PRIORITY_MAX
 from sinus_bringup.run.processes import (
     NodeProcess,
     OrchestrationError,
@@ -15,6 +16,7 @@ from sinus_bringup.run.processes import (
     network_namespace,
     wait_until,
 )
+from sinus_common.node import RT_PRIORITY_ENV
 
 CONNECT_TIMEOUT_S = 60.0
 
@@ -42,13 +44,37 @@ def compose_command(nodes: tuple[str, ...], params_file: Path) -> list[str]:
     ]
 
 
+def process_priority(nodes: tuple[str, ...], base: int) -> int:
+    """The SCHED_FIFO priority of a process holding `nodes` (0: normal scheduling) when
+    the loop runs at `base`.
+
+    The loop's nodes run at `base`. The master runs one above: it is light (a setpoint a
+    period) and the loop can keep both cores busy for a while (its executor thread and
+    the middleware's threads, which inherit its priority), so one below it missed its
+    ticks for 30-50 ms at a time and the controller held on stale setpoints. The
+    recorder runs ten below: it must keep up with all the graph publishes (normally
+    scheduled beside a busy machine it lost thousands of messages), but a late recording
+    misses no deadline. Processes the orchestration starts otherwise (injectors, rogue
+    publishers) stay normal. All real-time threads together must stay under the
+    kernel's budget per CPU (sched_rt_runtime_us, 950 ms a second; "sched: RT throttling
+    activated" otherwise): the orchestrator itself never runs real-time."""
+    if base <= 0:
+        return 0
+    if "recorder" in nodes:
+        return max(1, base - 10)
+    if "master" in nodes:
+        return min(RT_PRIORITY_MAX, base + 1)
+    return base
+
+
 class Launcher:
     """The run's processes (each logging to LOGS/<process>.log) and their commands, in a
     process layout of `run.graph.LAYOUTS`: one process per node, or composed."""
 
-    def __init__(self, logs: Path, layout: str = DEFAULT_LAYOUT) -> None:
+    def __init__(self, logs: Path, layout: str = DEFAULT_LAYOUT, rt_priority: int = 0) -> None:
         self.logs = logs
         self.layout = layout
+        self.rt_priority = rt_priority
         self.env: dict[str, str] = {}
         self.processes: list[NodeProcess] = []
         self.commands: dict[str, list[str]] = {}
@@ -70,7 +96,12 @@ class Launcher:
             self.start(process, command, self.logs / f"{process}.log")
 
     def start(self, name: str, command: list[str], log: Path) -> NodeProcess:
-        proc = NodeProcess(name, command, log, self.env, nodes=self.groups.get(name, (name,)))
+        nodes = self.groups.get(name, (name,))
+        env = self.env
+        priority = process_priority(nodes, self.rt_priority)
+        if priority:
+            env = {**env, RT_PRIORITY_ENV: str(priority)}
+        proc = NodeProcess(name, command, log, env, nodes=nodes)
         proc.start()
         self.processes.append(proc)
         return proc

@@ -39,6 +39,9 @@ class RunOptions:
     # --inject: (kind, topic, at_s, for_s or None) each; see sinus_bringup.run.injector
     injections: tuple[tuple[str, str, float, float | None], ...] = ()
     layout: str = "per-node"  # run.graph.LAYOUTS: which nodes share a process
+    # Real time: the loop's processes run SCHED_FIFO at this priority (the master's one
+    # above, the recorder's ten below: run.launch.process_priority); 0: normal scheduling.
+    rt_priority: int = 40
 
     @property
     def lockstep(self) -> bool:
@@ -48,6 +51,34 @@ class RunOptions:
     def observer_based(self) -> bool:
         """The controller reads the diagnosis node's estimates (oflc, adaptive)."""
         return self.controller in ("oflc", "adaptive")
+
+
+RT_PRIORITY_MAX = 98  # SCHED_FIFO is 1-99; the kernel's own threads keep 99
+
+
+def rt_priority(text: str) -> int:
+    """An --rt-priority value: 0 (off) to RT_PRIORITY_MAX - 1 (the master runs one above)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value < RT_PRIORITY_MAX:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 0 .. {RT_PRIORITY_MAX - 1}")
+    return value
+
+
+def add_rt_priority_argument(parser: argparse.ArgumentParser) -> None:
+    """`--rt-priority`, as every command that runs the graph in real time takes it."""
+    parser.add_argument(
+        "--rt-priority",
+        type=rt_priority,
+        default=RunOptions.rt_priority,
+        metavar="N",
+        help="real time: run the loop's processes SCHED_FIFO at priority N (the master "
+        "N+1, the recorder N-10), as a control loop's thread is; 0: normal scheduling. "
+        "Needs CAP_SYS_NICE (root or an rtprio limit); without it the nodes say so and "
+        f"run normally (default {RunOptions.rt_priority})",
+    )
 
 
 def add_layout_argument(parser: argparse.ArgumentParser) -> None:
