@@ -35,6 +35,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.utilities import get_default_context
 
+from sinus_common.node import LOCAL_DELIVERY
+
 #: How often the QoS event handlers are waited on [s].
 EVENTS_PERIOD_S = 0.1
 
@@ -178,13 +180,20 @@ class StaticExecutor:
         self._signature = signature
 
     def _run_ready(self, ws: Any, with_events: bool) -> None:
+        # What a callback publishes to a node of the same process is delivered when it
+        # has returned (sinus_common.node.LocalDelivery).
+        hold, release = LOCAL_DELIVERY.hold, LOCAL_DELIVERY.release
         timers_ready = ws.get_ready_entities("timer")
         for pointer in timers_ready:
             timer = self._timers.get(pointer)
             if timer is None or not timer.handle.is_timer_ready():
                 continue
             timer.handle.call_timer()
-            timer.callback()
+            hold()
+            try:
+                timer.callback()
+            finally:
+                release()
             self.callbacks += 1
         for pointer in ws.get_ready_entities("subscription"):
             entry = self._subscriptions.get(pointer)
@@ -194,10 +203,14 @@ class StaticExecutor:
             taken = handle.take_message(msg_type, raw)
             if taken is None:
                 continue
-            if with_info:
-                callback(taken[0], taken[1])
-            else:
-                callback(taken[0])
+            hold()
+            try:
+                if with_info:
+                    callback(taken[0], taken[1])
+                else:
+                    callback(taken[0])
+            finally:
+                release()
             self.callbacks += 1
         for pointer in ws.get_ready_entities("service"):
             service = self._services.get(pointer)
@@ -206,7 +219,11 @@ class StaticExecutor:
             request, header = service.handle.service_take_request(service.srv_type.Request)
             if header is None:
                 continue
-            response = service.callback(request, service.srv_type.Response())
+            hold()
+            try:
+                response = service.callback(request, service.srv_type.Response())
+            finally:
+                release()
             service.send_response(response, header)
             self.callbacks += 1
         guards_ready = ws.get_ready_entities("guard_condition")

@@ -55,26 +55,43 @@ class LocalDelivery:
     """Messages between the nodes of one process, handed over by direct call.
 
     A message published by one node of the process to a topic another node of the
-    process reads is queued for that reader and delivered, in publication order, by the
-    outermost `send` of the thread (a reader that publishes in its callback queues more
-    instead of recursing: in lock-step the plant's step k+1 comes from the command of
-    step k, so the chain would otherwise recurse once per step). The message object is
-    the published one: readers must not change it (none of the graph's nodes do; they
-    build new messages). The recorder, in its own process, and any other process still
-    get every message through the middleware.
+    process reads is queued for that reader. The queue is delivered in publication order
+    once the callback that published it has returned (the executor brackets each callback
+    with `hold` and `release`), and each reader's own publications wait until it has
+    returned in turn: as over the middleware, a node's callback runs to its end before
+    any other node sees what it published (the bridge's input counts of a lock-step step
+    stay what they are with a process per node), and nothing recurses (in lock-step the
+    plant's next state comes out of the command that answers the last one). Outside any
+    callback a send delivers at once. The message object is the published one: readers
+    must not change it (none of the graph's nodes do; they build new messages). The
+    recorder, in its own process, and any other process still get every message through
+    the middleware.
     """
 
     def __init__(self) -> None:
         self._queue: deque[tuple[LocalReader, Any, int]] = deque()
-        self._sending = False
+        self._busy = 0  # callbacks running (hold) and the delivery loop itself
 
     def send(self, readers: Sequence[LocalReader], msg: Any, seq: int) -> None:
         queue = self._queue
         for reader in readers:
             queue.append((reader, msg, seq))
-        if self._sending:
-            return
-        self._sending = True
+        if not self._busy:
+            self._deliver()
+
+    def hold(self) -> None:
+        """A callback begins: what it publishes waits until `release`."""
+        self._busy += 1
+
+    def release(self) -> None:
+        """The callback has returned: deliver what it (and what that wakes) published."""
+        self._busy -= 1
+        if not self._busy and self._queue:
+            self._deliver()
+
+    def _deliver(self) -> None:
+        queue = self._queue
+        self._busy += 1
         try:
             while queue:
                 reader, queued, number = queue.popleft()
@@ -83,7 +100,11 @@ class LocalDelivery:
             queue.clear()
             raise
         finally:
-            self._sending = False
+            self._busy -= 1
+
+
+#: The process's delivery (one thread runs all of a process's callbacks).
+LOCAL_DELIVERY = LocalDelivery()
 
 
 def link_local(nodes: Sequence[GraphNode]) -> dict[str, list[str]]:
@@ -96,7 +117,7 @@ def link_local(nodes: Sequence[GraphNode]) -> dict[str, list[str]]:
     graph polls name it and hold, as they do for one whose messages they receive, and
     its messages never reach the reader. Returns topic -> the nodes reading it locally.
     """
-    delivery = LocalDelivery()
+    delivery = LOCAL_DELIVERY
     linked: dict[str, list[str]] = {}
     for reader in nodes:
         for entry in list(reader._inputs):

@@ -124,6 +124,19 @@ def test_an_answer_published_from_a_callback_is_queued_not_nested(rclpy_context:
     assert answerer.max_depth == 1
 
 
+def test_what_a_callback_publishes_reaches_the_others_when_it_has_returned() -> None:
+    """Under the executor (hold/release around each callback) a callback runs to its end
+    before another node sees what it published, as over the middleware."""
+    delivery = LocalDelivery()
+    seen: list[str] = []
+    delivery.hold()
+    delivery.send([lambda m, s: seen.append(m)], "state", 1)
+    seen.append("callback ends")
+    assert seen == ["callback ends"]
+    delivery.release()
+    assert seen == ["callback ends", "state"]
+
+
 def test_an_error_in_a_reader_is_raised_and_leaves_nothing_queued() -> None:
     delivery = LocalDelivery()
     got: list[int] = []
