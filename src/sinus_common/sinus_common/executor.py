@@ -35,7 +35,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.utilities import get_default_context
 
-from sinus_common.node import LOCAL_DELIVERY
+from sinus_common.local import LOCAL_DELIVERY
 
 #: How often the QoS event handlers are waited on [s].
 EVENTS_PERIOD_S = 0.1

@@ -13,10 +13,10 @@ from sensor_msgs.msg import JointState
 
 from sinus_common import contract
 from sinus_common.conversions import joint_state
+from sinus_common.local import LocalDelivery
 from sinus_common.node import (
     RT_PRIORITY_ENV,
     GraphNode,
-    LocalDelivery,
     link_local,
     load_compiled_kernels,
     take_rt_priority,
