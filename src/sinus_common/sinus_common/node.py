@@ -434,6 +434,22 @@ def load_compiled_kernels(prefix: str = "sinus_") -> int:
     return loaded
 
 
+def drop_rt_priority() -> None:
+    """Back to normal scheduling, for every thread of the process (the middleware's
+    threads inherited the priority). A stopping node drains, flushes and tears down its
+    middleware; at a real-time priority a saturated one starved everything else meanwhile
+    (a composed slave beside a busy machine did not exit within 10 s of SIGINT)."""
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_OTHER:
+            return
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+
+
 _STOP = threading.Event()
 _BUILDING = threading.Event()  # the node is being built: a signal ends it at once
 #: Logged once a node is built and spinning (tests and tools wait for it).
@@ -524,6 +540,12 @@ def run_nodes(
             node.get_logger().info(UP_MESSAGE)
         while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.1)
+        # Stopping: no new work (a real-time plant would go on stepping and publishing
+        # while the rest is drained), normal scheduling, then what is still queued.
+        for node in nodes:
+            for timer in list(node.timers):
+                timer.cancel()
+        drop_rt_priority()
         drain(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -555,7 +577,7 @@ DRAIN_WAIT_S = 0.02
 def drain(executor: Any, limit_s: float = 0.5) -> None:
     """Run what the executor still holds: until DRAIN_IDLE_WAITS waits in a row of
     DRAIN_WAIT_S each found nothing (a wait that returns early ran a callback), at most
-    `limit_s`. Timers firing meanwhile are run too; they only end the drain at its limit."""
+    `limit_s`. The nodes' timers are cancelled before (`run_nodes`): only what is queued runs."""
     end = time.monotonic() + limit_s
     idle = 0
     while idle < DRAIN_IDLE_WAITS and time.monotonic() < end and rclpy.ok():
