@@ -208,6 +208,8 @@ class HoldSupervisor:
         else:
             released = self.hold.release(t)
         live = self.latest_setpoint
+        if live is not None and not self.lockstep:
+            live = (t, self.setpoint_at(t, live), live[2])
         q_d, qd_d = self.hold.reference(
             t, None if live is None else live[1], None if live is None else live[2]
         )
@@ -226,6 +228,20 @@ class HoldSupervisor:
             hold_began=tuple(causes) if began else None,
             released=released,
         )
+
+    def setpoint_at(self, t: int, setpoint: tuple[int, FloatArray, FloatArray]) -> FloatArray:
+        """Real time: the setpoint position at the state's stamp `t`, extrapolated from
+        the latest setpoint (stamped t_sp) with its own velocity over t - t_sp, at most
+        the setpoint timeout either way. The console samples on its own clock, so the
+        latest setpoint is up to a period (and the link's delay) older than the state it
+        answers; tracking it as it is put the slave that far behind the master (lock-step
+        pairs equal stamps: nothing to extrapolate there)."""
+        t_sp, q_d, qd_d = setpoint
+        limit = self.setpoint_watch.timeout_ns
+        dt_ns = min(max(t - t_sp, -limit), limit)
+        if dt_ns == 0:
+            return q_d
+        return q_d + qd_d * (dt_ns * 1e-9)
 
     def hold_last_state(self, now: int, intruded: bool) -> LawInputs:
         """Real time, no states: the law at the last state with its (tracked) position as

@@ -527,7 +527,9 @@ def test_real_time_state_watchdog_publishes_hold_commands_then_recovers(
     cap.now = t0
     cap.setpoint(t0 - 1 * MS)
     cap.state(t0, moving(0), QD_D)
-    assert_array_equal(effort(cap.commands[0]), ref.command(t0, moving(0), QD_D, Q_D, QD_D))
+    # the setpoint 1 ms older than the state: tracked where it is at the state's time
+    at_state = Q_D + QD_D * 1e-3
+    assert_array_equal(effort(cap.commands[0]), ref.command(t0, moving(0), QD_D, at_state, QD_D))
     cap.now = t0 + 6 * MS  # 3 periods: not more than the timeout
     cap.node.on_control_timer()
     assert len(cap.commands) == 1
@@ -565,7 +567,8 @@ def test_real_time_setpoint_watchdog_holds_on_the_node_clock(rclpy_context: Any,
     for k in range(1, 16):
         cap.now = t0 + k * DT_NS
         cap.state(cap.now, moving(k))
-        want = ref.command(cap.now, moving(k), ZERO, Q_D, QD_D)
+        # the last setpoint, carried forward with its velocity to the state's time
+        want = ref.command(cap.now, moving(k), ZERO, Q_D + QD_D * (k * DT_NS * 1e-9), QD_D)
         assert_array_equal(effort(cap.commands[-1]), want, err_msg=str(k))
     assert cap.status("controller: setpoints")[0] == 0
     # the timer, between two states, sees 31 ms: STALE (no command: the state is fresh)
