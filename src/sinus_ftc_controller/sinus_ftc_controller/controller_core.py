@@ -197,12 +197,13 @@ class ControllerCore:
         holds a frozen reference: its velocity drops to zero, which is no acceleration to
         feed forward). A step stamped before the previous one integrates over dt = 0."""
         # Desired acceleration from the setpoint's velocity (JointState has no such field).
+        previous = self.prev_setpoint
         if desired_acceleration is not None:
             qdd_d = np.asarray(desired_acceleration, dtype=np.float64)
+        elif previous is not None and t_ns > previous[0]:
+            qdd_d = (qd_d - previous[1]) / ((t_ns - previous[0]) * 1e-9)
         else:
             qdd_d = np.zeros(N_JOINTS)
-            if self.prev_setpoint is not None and t_ns > self.prev_setpoint[0]:
-                qdd_d = (qd_d - self.prev_setpoint[1]) / ((t_ns - self.prev_setpoint[0]) * 1e-9)
         self.prev_setpoint = (t_ns, qd_d)
         dt = 0.0 if self.prev_state_ns is None else max(0.0, (t_ns - self.prev_state_ns) * 1e-9)
         self.prev_state_ns = t_ns

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from sinus_common.joints import N_JOINTS
 from sinus_ftc_controller.law_kernels import flc_law
-from sinus_robot_sim.dynamics import PlantParams, dynamics_terms
+from sinus_robot_sim.dynamics import ModelTerms, PlantParams
 
 _NO_FAULT = np.zeros(N_JOINTS)
 _NO_FAULT.setflags(write=False)
@@ -114,6 +114,13 @@ class FeedbackLinearizationController:
     def __init__(self, config: FlcConfig, nominal: PlantParams) -> None:
         self.config = config
         self.nominal = nominal
+        # the nominal model's I, N, G and F_c, compiled (the plant's own formulas), into
+        # arrays of this law's own that the kernel overwrites every step
+        self.terms = ModelTerms(nominal)
+        self._inertia = np.empty((N_JOINTS, N_JOINTS))
+        self._coefficients = np.empty((N_JOINTS, N_JOINTS))
+        self._velocity = np.empty(N_JOINTS)
+        self._gravity = np.empty(N_JOINTS)
         self.gain_scale = np.ones(N_JOINTS)
         self._integral = np.zeros(N_JOINTS)
         self.saturated = np.zeros(N_JOINTS, dtype=bool)
@@ -148,12 +155,34 @@ class FeedbackLinearizationController:
         same pass: (the torque this law wants, the command = wanted - actuator_fault
         clipped at the torque limit, where either clip acted). `saturated` is set to
         where the wanted torque was clipped, as `step` sets it."""
+        return self._law(
+            _float_vector(q),
+            _float_vector(qd),
+            _float_vector(q_d),
+            _float_vector(qd_d),
+            _float_vector(qdd_d),
+            float(dt),
+            actuator_fault,
+        )
+
+    def _law(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        q_d: np.ndarray,
+        qd_d: np.ndarray,
+        qdd_d: np.ndarray,
+        dt: float,
+        actuator_fault: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`compensated_step` on (4,) float64 C-contiguous arrays and a float dt, as the
+        control laws of this package pass them (no conversion)."""
         cfg = self.config
-        q = _float_vector(q)
-        qd = _float_vector(qd)
-        # I, N, G and F_c from one evaluation of the model (dynamics_terms gives the same
-        # numbers as inertia_matrix, velocity_forces, gravity_elastic, force_coefficients).
-        inertia, velocity, gravity, coefficients = dynamics_terms(q, qd, self.nominal)
+        # I, N, G and F_c from one evaluation of the model (dynamics.ModelTerms: what
+        # dynamics_terms gives, compiled).
+        inertia, velocity, gravity = self._inertia, self._velocity, self._gravity
+        coefficients = self._coefficients
+        self.terms.into(q, qd, inertia, velocity, gravity, coefficients)
         wanted = np.empty(N_JOINTS)
         command = np.empty(N_JOINTS)
         saturated = np.empty(N_JOINTS, dtype=bool)
@@ -163,10 +192,10 @@ class FeedbackLinearizationController:
         flc_law(
             q,
             qd,
-            _float_vector(q_d),
-            _float_vector(qd_d),
-            _float_vector(qdd_d),
-            float(dt),
+            q_d,
+            qd_d,
+            qdd_d,
+            dt,
             cfg.kp,
             cfg.kd,
             cfg.ki,

@@ -140,6 +140,11 @@ _ZERO: FloatArray = np.zeros(N_JOINTS)
 _ZERO.setflags(write=False)
 
 
+def _float(value: ArrayLike) -> FloatArray:
+    """`value` as a C-contiguous float64 array (itself when it is one already)."""
+    return np.ascontiguousarray(value, dtype=np.float64)
+
+
 def _vector(name: str, value: ArrayLike | None) -> FloatArray:
     """`value` as (4,) finite float64 (C-contiguous), zeros (read-only) for None."""
     if value is None:
@@ -190,12 +195,25 @@ class ObserverBasedFlc:
         zero if None.
         """
         f_hat = _vector("actuator_fault", actuator_fault)
-        q_hat = np.asarray(q, dtype=np.float64)
+        q_hat = _float(q)
         if encoder_fault is not None:
             q_hat = q_hat - _vector("encoder_fault", encoder_fault)
+        return self._step(q_hat, _float(qd), _float(q_d), _float(qd_d), _float(qdd_d), dt, f_hat)
+
+    def _step(
+        self,
+        q_hat: FloatArray,
+        qd: FloatArray,
+        q_d: FloatArray,
+        qd_d: FloatArray,
+        qdd_d: FloatArray,
+        dt: float,
+        f_hat: FloatArray,
+    ) -> FloatArray:
+        """`step` on the corrected position and checked (4,) float64 C-contiguous arrays."""
         # the FLC and the compensation u = clip(u_flc - f_hat) in one pass (flc_law)
-        self.wanted, command, self.saturated = self.flc.compensated_step(
-            q_hat, qd, q_d, qd_d, qdd_d, dt, f_hat
+        self.wanted, command, self.saturated = self.flc._law(
+            q_hat, qd, q_d, qd_d, qdd_d, float(dt), f_hat
         )
         return command
 
@@ -358,17 +376,19 @@ class AdaptiveFuzzyOflc:
         filter is left alone): the gains are then scaled by alpha / reference, so
         alpha = reference is the OFLC with the base gains.
         """
+        q, qd, q_d, qd_d = _float(q), _float(qd), _float(q_d), _float(qd_d)
+        s_hat = _vector("encoder_fault", encoder_fault)
+        f_hat = _vector("actuator_fault", actuator_fault)
         if alpha is None:
             # Table 4 at the error, the filter, the clip and the scale (law_kernels).
-            s_hat = _vector("encoder_fault", encoder_fault)
             restart = self._filtered is None or self.adaptive.smoothing_s == 0.0
             previous = self.alpha_raw if self._filtered is None else self._filtered
             e_n, de_n, raw, filtered, used, gain_scale = np.empty((6, N_JOINTS))
             adaptive_inputs(
-                np.ascontiguousarray(q, dtype=np.float64),
-                np.ascontiguousarray(qd, dtype=np.float64),
-                np.ascontiguousarray(q_d, dtype=np.float64),
-                np.ascontiguousarray(qd_d, dtype=np.float64),
+                q,
+                qd,
+                q_d,
+                qd_d,
                 s_hat,
                 self._e_scale,
                 self._de_scale,
@@ -403,13 +423,6 @@ class AdaptiveFuzzyOflc:
         # Eq. 36: the FLC's gains times the scale for this step (positive and finite by
         # construction: alpha in ALPHA_RANGE).
         self.oflc.flc.gain_scale = gain_scale
-        return self.oflc.step(
-            q,
-            qd,
-            q_d,
-            qd_d,
-            qdd_d,
-            dt,
-            actuator_fault=actuator_fault,
-            encoder_fault=encoder_fault,
-        )
+        # the OFLC (eq. 34) on the arrays checked above: q - s_hat as ObserverBasedFlc.step
+        q_hat = q if encoder_fault is None else q - s_hat
+        return self.oflc._step(q_hat, qd, q_d, qd_d, _float(qdd_d), dt, f_hat)

@@ -50,6 +50,7 @@ the insertion axis and is rotated by ``phi`` from the horizontal x-y plane.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 from collections.abc import Callable, Mapping
@@ -562,6 +563,39 @@ def dynamics_terms(
     qv, qdv = _vector(q, "q"), _vector(qd, "qd")
     inertia, velocity, gravity = _eq3_terms(qv, qdv, p)
     return inertia, velocity, gravity, _force_coefficients(float(qv[2]), p)
+
+
+class ModelTerms:
+    """`dynamics_terms` compiled, for one parameter set: what a controller's nominal
+    model evaluates once a control period.
+
+    ``terms(q, qd)`` returns ``(I, N, G, F_c)`` as `dynamics_terms` does, evaluated by
+    ``plant_kernel.model_terms``, the formulas of the plant's own compiled step: the
+    same as the numpy functions but for numpy's tanh, which may differ in the last bit.
+    A numpy evaluation costs ~15 array calls (~30 µs); compiled it is ~1 µs.
+    `into(q, qd, inertia, velocity, gravity, coefficients)` writes them into the
+    caller's arrays ((4, 4), (4,), (4,), (4, 4) float64, C-contiguous) unchecked, for a
+    caller in a control loop that checked its state already.
+    """
+
+    def __init__(self, params: PlantParams) -> None:
+        # Imported here, as SlavePlant does: numba is for the processes that run a model.
+        from sinus_robot_sim.plant_kernel import model_terms, pack_plant
+
+        self.params = params
+        self._packed = pack_plant(params)
+        self._kernel = model_terms
+        # a partial, not a method: one Python frame less on a control period's path
+        self.into: Callable[..., None] = functools.partial(model_terms, self._packed)
+
+    def __call__(
+        self, q: npt.ArrayLike, qd: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        qv, qdv = _vector(q, "q"), _vector(qd, "qd")
+        inertia, coefficients = np.empty((N_JOINTS, N_JOINTS)), np.empty((N_JOINTS, N_JOINTS))
+        velocity, gravity = np.empty(N_JOINTS), np.empty(N_JOINTS)
+        self._kernel(self._packed, qv, qdv, inertia, velocity, gravity, coefficients)
+        return inertia, velocity, gravity, coefficients
 
 
 def _acceleration(

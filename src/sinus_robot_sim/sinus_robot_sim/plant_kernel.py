@@ -42,6 +42,9 @@ _STATE = types.Array(types.float64, 1, "C")
 #: plant_step's one signature: compiled (or loaded from the cache) at import, and any
 #: float64 vector, read-only or strided, converts to it without a second compilation.
 _PLANT_STEP = types.boolean(_IN, _STATE, _IN, _IN, types.float64, types.int64, types.boolean)
+_MATRIX = types.Array(types.float64, 2, "C")
+#: model_terms' one signature (compiled or loaded at import, as plant_step's).
+_MODEL_TERMS = types.none(_IN, _IN, _IN, _MATRIX, _STATE, _STATE, _MATRIX)
 
 #: Layout of the plant's state vector: q (4), qd (4), the applied motor torque (4).
 STATE_SIZE = 12
@@ -227,6 +230,29 @@ def _acceleration(
             force += prm[_P_FORCE_TRANSMISSION + 4 * i + j] * eta * tau[j]
         qdd[i] = force - delta[i] - velocity[i] - gravity[i]
     _solve_in_place(inertia, qdd)
+
+
+@cast(Callable[[_F], _F], njit(_MODEL_TERMS, cache=True))
+def model_terms(
+    prm: FloatArray,
+    q: FloatArray,
+    qd: FloatArray,
+    inertia: FloatArray,
+    velocity: FloatArray,
+    gravity: FloatArray,
+    coefficients: FloatArray,
+) -> None:
+    """``(I, N, G, F_c)`` of eq. 3 at (q, qd) into the given arrays ((4, 4), (4,), (4,),
+    (4, 4), C-contiguous): ``dynamics.dynamics_terms`` compiled, for the parameters packed
+    by `pack_plant`. The same formulas as the plant's own step, which evaluates them in
+    every RK4 stage; q and qd are not checked here (``dynamics.ModelTerms`` does)."""
+    _eq3_terms(prm, q, qd, inertia, velocity, gravity)
+    # F_c = K^T diag(eta), eta = efficiency * (1, 1, capstan, capstan) (dynamics)
+    capstan = math.exp(-prm[_P_CABLE_FRICTION] * abs(q[2]))
+    for i in range(4):
+        for j in range(4):
+            eta = prm[_P_EFFICIENCY + j] * (1.0 if j < 2 else capstan)
+            coefficients[i, j] = prm[_P_FORCE_TRANSMISSION + 4 * i + j] * eta
 
 
 @cast(Callable[[_F], _F], njit(_PLANT_STEP, cache=True))

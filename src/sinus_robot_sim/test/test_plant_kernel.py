@@ -209,3 +209,35 @@ def test_the_packed_parameters_are_the_plants(plants: list[dyn.PlantParams]) -> 
     assert_array_equal(packed[16:32], p.transmission.T.ravel())
     assert_array_equal(packed[56:64], np.concatenate([p.limits.lower, p.limits.upper]))
     assert packed[plant_kernel._P_BENDING_STIFFNESS] == p.backbone_bending_stiffness
+
+
+def test_compiled_model_terms_are_dynamics_terms(plants: list[dyn.PlantParams]) -> None:
+    """dynamics.ModelTerms (plant_kernel.model_terms) gives dynamics_terms' (I, N, G, F_c):
+    I, G and F_c bit for bit (the same elementwise formulas, exp and sin/cos of libm);
+    N within the kernel's tolerance (numpy's tanh may differ from libm's in the last
+    bit), at straight and bent states, slow and fast, on every plant."""
+    rng = np.random.default_rng(7)
+    for p in plants:
+        terms = dyn.ModelTerms(p)
+        lower, upper = p.limits.lower, p.limits.upper
+        for k in range(200):
+            q = rng.uniform(lower, upper)
+            if k % 4 == 0:
+                q[2] = rng.uniform(-0.04, 0.04)  # the arc functions' series branch
+            qd = rng.normal(0.0, 0.5, 4) * (10.0 if k % 2 else 0.01)
+            want = dyn.dynamics_terms(q, qd, p)
+            got = terms(q, qd)
+            for name, w, g in zip(("I", "N", "G", "F_c"), want, got, strict=True):
+                assert g.shape == w.shape, name
+                if name == "N":
+                    assert_allclose(g, w, rtol=RTOL, atol=ATOL, err_msg=name)
+                else:
+                    assert_array_equal(g, w, err_msg=name)
+
+
+def test_compiled_model_terms_check_their_state(plants: list[dyn.PlantParams]) -> None:
+    terms = dyn.ModelTerms(plants[0])
+    with pytest.raises(ValueError, match="q must be finite"):
+        terms([0.0, float("nan"), 0.0, 0.0], np.zeros(4))
+    with pytest.raises(ValueError, match=r"qd must have shape \(4,\)"):
+        terms(np.zeros(4), np.zeros(3))
