@@ -316,3 +316,47 @@ def test_the_fdi_benchmark_runs_the_diagnosis_scenarios_the_engine_models() -> N
     assert len(chosen) == 16
     for name in chosen:
         batch.refuse_link(scenario_files.load(name))  # none is refused
+
+
+def test_the_master_stepped_ahead_is_the_master_stepped_state_by_state() -> None:
+    """The setpoints of `nodes.master_stream` are what a ring's own teleoperation chain
+    gives state by state (q, qd and the state, bit for bit), runs with the same master
+    parameters share one stream, and a run built with it records the same setpoints and
+    setpoint tip poses as one whose ring stepped the master itself."""
+    live = short_ring(Ring, "flc", 3, 0.05)
+    assert live.setpoints is None
+    records = [live.step(k) for k in range(live.n_states)]
+    sc = scenario_files.load("normal")
+    params = nodes.node_parameters(sc=sc, controller="adaptive", observer="flo", seed=3)
+    stream = nodes.master_stream(params.master, DT_NS, live.n_states)
+    assert len(stream.outputs) == live.n_states
+    for k, r in enumerate(records):
+        ahead = stream.outputs[k]
+        np.testing.assert_array_equal(ahead.q, r.setpoint.q)
+        np.testing.assert_array_equal(ahead.qd, r.setpoint.qd)
+        assert ahead.state == r.setpoint.state
+        np.testing.assert_array_equal(stream.position[k], r.setpoint.q)
+    # another controller, the same master: the same stream, not a second one
+    ahead_ring = nodes.build_ring(sc, params, 0.05, master_ahead=True)
+    assert ahead_ring.setpoints is stream
+    assert nodes.master_stream(params.master, DT_NS, live.n_states) is stream
+    # another seed is another master (its seed is a master parameter)
+    other = nodes.node_parameters(sc=sc, controller="flc", observer="flo", seed=4)
+    assert nodes.master_stream(other.master, DT_NS, live.n_states) is not stream
+    run = batch.run("normal", "flc", "flo", seed=3, duration_s=0.05)
+    want = np.array([r.setpoint.q for r in records])
+    np.testing.assert_array_equal(run.arrays["setpoint_position"], want)
+    np.testing.assert_array_equal(
+        run.arrays["setpoint_tip_pose"], np.array([tip_pose(q) for q in want])
+    )
+
+
+def test_a_process_keeps_a_bounded_number_of_master_streams() -> None:
+    sc = scenario_files.load("normal")
+    kept = nodes.MASTER_STREAMS_KEPT
+    first = nodes.node_parameters(sc=sc, seed=1000).master
+    stream = nodes.master_stream(first, DT_NS, 3)
+    for seed in range(1001, 1001 + kept):
+        nodes.master_stream(nodes.node_parameters(sc=sc, seed=seed).master, DT_NS, 3)
+    assert len(nodes._STREAMS) <= kept
+    assert nodes.master_stream(first, DT_NS, 3) is not stream  # the oldest went first

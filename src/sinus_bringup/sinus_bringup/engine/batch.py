@@ -228,7 +228,7 @@ def run(
     duration = float(duration_s if duration_s is not None else sc.duration_s)
     if not duration > 0.0:
         raise ValueError(f"duration_s must be positive, got {duration}")
-    ring = build_ring(sc, params, duration)
+    ring = build_ring(sc, params, duration, master_ahead=True)
     a, steps = _stepped(ring, progress)
     events = events_from_steps(steps)
     truth = _truth(ring.injector, a["stamps"])
@@ -271,21 +271,29 @@ def _stepped(
     a["level"] = np.zeros((n, N_JOINTS), dtype=np.int64)
     a["alpha"][:] = np.nan
     steps: list[DiagnosisStep] = []
+    stream = ring.setpoints
     for k in range(n):
         r = ring.step(k)
-        _store(a, k, r)
+        _store(a, k, r, setpoint=stream is None)
         steps.append(r.diagnosis)
         if progress is not None:
             progress(k + 1, n)
     _diagnosis_arrays(a, steps)
-    # The tip poses the plant and the master publish, for the whole run at once.
+    # The tip poses the plant and the master publish, for the whole run at once (the
+    # master's with its setpoints when they were stepped ahead: runs share them).
     a["tip_pose"] = tip_poses(a["plant_position"])
-    a["setpoint_tip_pose"] = tip_poses(a["setpoint_position"])
+    if stream is not None:
+        a["setpoint_position"] = np.array(stream.position)
+        a["setpoint_velocity"] = np.array(stream.velocity)
+        a["setpoint_tip_pose"] = np.array(stream.tip_poses())
+    else:
+        a["setpoint_tip_pose"] = tip_poses(a["setpoint_position"])
     return a, steps
 
 
-def _store(a: dict[str, npt.NDArray[Any]], k: int, r: StepRecord) -> None:
-    """Step k's values but the diagnosis' into the arrays."""
+def _store(a: dict[str, npt.NDArray[Any]], k: int, r: StepRecord, *, setpoint: bool) -> None:
+    """Step k's values but the diagnosis' (and, unless `setpoint`, the setpoint's) into
+    the arrays."""
     a["plant_position"][k] = r.plant_position
     a["plant_velocity"][k] = r.plant_velocity
     a["plant_measured_position"][k] = r.plant_measured.position
@@ -294,8 +302,9 @@ def _store(a: dict[str, npt.NDArray[Any]], k: int, r: StepRecord) -> None:
     a["measured_position"][k] = r.measured.position
     a["measured_velocity"][k] = r.measured.velocity
     a["measured_effort"][k] = r.measured.effort
-    a["setpoint_position"][k] = r.setpoint.q
-    a["setpoint_velocity"][k] = r.setpoint.qd
+    if setpoint:
+        a["setpoint_position"][k] = r.setpoint.q
+        a["setpoint_velocity"][k] = r.setpoint.qd
     a["command"][k] = r.command
     a["gain_scale"][k] = r.gain_scale
     if r.alpha is not None:

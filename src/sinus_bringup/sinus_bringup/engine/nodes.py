@@ -12,12 +12,15 @@ from the same seeds and files.
 from __future__ import annotations
 
 import copy
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import numpy as np
+
 from sinus_bringup import scenario_files
-from sinus_bringup.engine.step import Ring
+from sinus_bringup.engine.step import MasterStream, Ring
 from sinus_common import params
 from sinus_fdi_observer.builder import build_diagnosis_core
 from sinus_fdi_observer.diagnosis import DiagnosisCore
@@ -26,6 +29,7 @@ from sinus_fdi_observer.params import DiagnosisNodeConfig
 from sinus_ftc_controller.controller_core import build_controller
 from sinus_ftc_controller.params import ControllerConfig
 from sinus_master_input import console
+from sinus_master_input.console import script_position
 from sinus_master_input.params import MasterConfig
 from sinus_robot_sim import slave
 from sinus_robot_sim.dynamics import PlantParams, load_plant_params
@@ -143,6 +147,43 @@ def diagnosis_core(config: DiagnosisNodeConfig) -> DiagnosisCore:
     return copy.deepcopy(_CACHE[key], memo)  # type: ignore[no-any-return]
 
 
+# --- the master's setpoints, stepped ahead ------------------------------------------------
+
+
+#: Streams a process keeps (the FDI/FTC matrices cycle through ten seeds).
+MASTER_STREAMS_KEPT = 16
+_STREAMS: OrderedDict[tuple[str, int, int], MasterStream] = OrderedDict()
+
+
+def master_stream(config: MasterConfig, dt_ns: int, n_states: int) -> MasterStream:
+    """The master's setpoints for states 0..n_states-1 of a lock-step run at `dt_ns`,
+    its chain built from `config` as the node builds it; a process keeps the last
+    MASTER_STREAMS_KEPT (stepping the chain costs ~100 µs a state, as much as the
+    diagnosis and the controller together)."""
+    key = (repr(config), int(dt_ns), int(n_states))
+    stream = _STREAMS.get(key)
+    if stream is not None:
+        _STREAMS.move_to_end(key)
+        return stream
+    trajectory = console.scripted_trajectory(
+        config.trajectory, seed=config.seed, duration_scale=config.duration_scale
+    )
+    teleop = console.console_teleop(
+        trajectory, config.rate_hz, config.motion_scale, config.velocity_limit
+    )
+    outputs = tuple(
+        teleop.step(script_position(trajectory, k * dt_ns), clutch=False, operator_present=True)
+        for k in range(n_states)
+    )
+    position = np.array([o.q for o in outputs], dtype=np.float64).reshape(-1, 4)
+    velocity = np.array([o.qd for o in outputs], dtype=np.float64).reshape(-1, 4)
+    position.flags.writeable = velocity.flags.writeable = False
+    stream = _STREAMS[key] = MasterStream(outputs, position, velocity)
+    while len(_STREAMS) > MASTER_STREAMS_KEPT:
+        _STREAMS.popitem(last=False)
+    return stream
+
+
 # --- the ring ----------------------------------------------------------------------------
 
 
@@ -152,11 +193,13 @@ def build_ring(
     duration_s: float,
     *,
     ring: type[Ring] = Ring,
+    master_ahead: bool = False,
 ) -> Ring:
     """The nodes' objects for a lock-step run of `sc` with the nodes' parameters `p`
     (`ring`: Ring or a subclass), stepping the plant until t >= `duration_s` at the
     plant's rate. The bridge's fault draws are seeded as the plant (the orchestration
-    gives every node the run's seed)."""
+    gives every node the run's seed). `master_ahead`: the master's setpoints from
+    `master_stream` (stepped ahead, shared), else stepped by the ring state by state."""
     plant, sensors = slave.seeded_slave_from(p.plant, plant_params(p.plant.params_file))
     injector = FaultInjector(sc.faults, p.plant.seed)
     trajectory = console.scripted_trajectory(
@@ -170,4 +213,7 @@ def build_ring(
     dt_ns = slave.step_period_ns(p.plant.rate_hz)
     end_ns = round(duration_s * 1e9)
     n_steps = -(-end_ns // dt_ns)  # the plant steps until t >= duration, then publishes
-    return ring(plant, sensors, injector, trajectory, teleop, core, ctl, dt_ns, n_steps)
+    built = ring(plant, sensors, injector, trajectory, teleop, core, ctl, dt_ns, n_steps)
+    if master_ahead:
+        built.setpoints = master_stream(p.master, dt_ns, built.n_states)
+    return built

@@ -9,7 +9,7 @@ lock-step graph's nodes run, in the graph's order:
 2. bridge: the scenario's sensor faults at t_k (`FaultInjector.apply_sensor`):
    /slave/measured_js;
 3. master: the scripted setpoint for t_k through the console's teleoperation chain:
-   /master/setpoint_js;
+   /master/setpoint_js (stepped here, or ahead of the run: `setpoints`, below);
 4. diagnosis: the measurement paired with the command that led to it by the diagnosis
    node's own `pipeline.StepPairer` (lock-step: the command of t_(k-1), the torque
    sensor's reading at k = 0) through `DiagnosisCore.step`: /fdi/*;
@@ -20,7 +20,11 @@ lock-step graph's nodes run, in the graph's order:
 7. plant: one period under the applied torques (not after the last state, `n_steps`, as
    the plant node stops stepping at the run's duration).
 
-The ring's objects are built as the nodes build them by `engine.nodes.build_ring`.
+The ring's objects are built as the nodes build them by `engine.nodes.build_ring`. In
+lock-step the master hears nothing from the loop (following, no clutch, operator
+present: its setpoints depend on the script and the stamps only), so a ring may be given
+its setpoints stepped ahead by the same chain (`setpoints`, `engine.nodes.master_stream`,
+which runs of the same master parameters share); without them it steps the chain itself.
 `TimedRing` times the diagnosis and controller parts (`perf`'s core measurement).
 """
 
@@ -44,6 +48,7 @@ from sinus_master_input.teleop import TeleopOutput, TeleopProcessor
 from sinus_master_input.trajectories import Trajectory
 from sinus_robot_sim.dynamics import SlavePlant
 from sinus_robot_sim.faults import FaultInjector
+from sinus_robot_sim.kinematics import tip_poses
 from sinus_robot_sim.plant_noise import SensorNoise
 
 FloatArray = npt.NDArray[np.float64]
@@ -72,6 +77,26 @@ class StepRecord:
 
 
 @dataclass
+class MasterStream:
+    """The master node's setpoints of a lock-step run: what its teleoperation chain
+    (`console.console_teleop` on `console.scripted_trajectory`) gives for the states
+    stamped ``k * dt_ns``, k < n, following with no clutch, as the node steps it. Read
+    only: runs with the same master parameters and stamps share one."""
+
+    outputs: tuple[TeleopOutput, ...]  # /master/setpoint_js of each state
+    position: FloatArray  # (n, 4) the outputs' q
+    velocity: FloatArray  # (n, 4) the outputs' qd
+    _tip_poses: FloatArray | None = field(default=None, repr=False)
+
+    def tip_poses(self) -> FloatArray:
+        """/master/setpoint_cp of each state, (n, 4, 4) (`kinematics.tip_poses`, once)."""
+        if self._tip_poses is None:
+            self._tip_poses = tip_poses(self.position)
+            self._tip_poses.flags.writeable = False
+        return self._tip_poses
+
+
+@dataclass
 class Ring:
     """The lock-step graph's nodes as their cores, one `step` per state.
 
@@ -89,6 +114,8 @@ class Ring:
     n_steps: int
     pairer: StepPairer = field(default_factory=lambda: StepPairer(wait=True))
     applied: FloatArray = field(default_factory=lambda: np.zeros(N_JOINTS))  # last motor torques
+    #: The master's outputs stepped ahead (None: `teleop` steps at each state).
+    setpoints: MasterStream | None = None
 
     @property
     def n_states(self) -> int:
@@ -105,9 +132,12 @@ class Ring:
         q_f, v_f, tau_f = self.injector.apply_sensor(t_s, q_m, qd_m, tau_m)
         measured = Measurement(t_ns, q_f, v_f, tau_f)
         # 3. master: the setpoint for t_k
-        setpoint = self.teleop.step(
-            script_position(self.trajectory, t_ns), clutch=False, operator_present=True
-        )
+        if self.setpoints is not None:
+            setpoint = self.setpoints.outputs[k]
+        else:
+            setpoint = self.teleop.step(
+                script_position(self.trajectory, t_ns), clutch=False, operator_present=True
+            )
         # 4. diagnosis: the measurement with the command that led to it
         diagnosis = self.diagnose(measured, self.pair(measured))
         # 5. controller, whose command the diagnosis hears
