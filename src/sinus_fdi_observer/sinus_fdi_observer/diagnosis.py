@@ -596,6 +596,20 @@ class DiagnosisCore:
         joint_flags = flags.tolist()
         if not any(joint_flags) and all(vd.level == OK for vd in self.verdicts):
             return False  # all quiet: nothing can change (the loop below would find so)
+        verdicts = self.verdicts
+        if all(
+            vd.level != WARN and (f == 0 or vd.level == ERROR)
+            for vd, f in zip(verdicts, joint_flags, strict=True)
+        ):
+            # Latched: the flags are on identified joints only and no joint is undecided,
+            # so the loop below would only add them to those joints' `seen` (what follows
+            # from the verdicts stays as it is). The common case of a faulty run, which
+            # flags on its identified joint for the rest of the run.
+            for vd, f in zip(verdicts, joint_flags, strict=True):
+                if f & ~vd.seen:
+                    vd.seen |= f
+                    self._snapshot = None
+            return False
         # Joints with a torque-side flag first, so that their coupling into the others is
         # known when those are judged in the same step.
         order = sorted(range(N_JOINTS), key=lambda i: not joint_flags[i] & FLAG_TORQUE)

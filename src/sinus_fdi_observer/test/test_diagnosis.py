@@ -411,3 +411,32 @@ def test_ts_actuator_estimate_on_an_identified_encoder_fault_is_the_torque_chann
     late = np.array([s.actuator_fault[3] for s in steps[-200:]])
     assert np.mean(late) == pytest.approx(fault, rel=0.1)
     assert np.std(late) < 0.1 * fault
+
+
+def test_a_latched_fault_does_not_hide_a_later_fault_on_another_joint() -> None:
+    """Once joint 0's actuator fault is identified, its flags take the decision's
+    latched path (they can only add to its `seen`); a later encoder fault on joint 2 is
+    still detected and identified, and joint 0's verdict stays as it was given."""
+    core = DiagnosisCore(config("flo"), MODEL)
+    data = simulate(1100, onset=300, actuator=(0, 6e-3), encoder=(2, 0.01), encoder_onset=700)
+    steps = run_core(core, data)
+    first = next(s for s in steps if s.verdicts[0].level == ERROR)
+    assert first.t_ns < 700 * 2_000_000
+    final = steps[-1].verdicts
+    assert (final[0].level, final[0].identified_as) == (ERROR, "actuator")
+    assert final[0].identified_ns == first.verdicts[0].identified_ns
+    assert final[2].level == ERROR and final[2].sensor_channel == "encoder"
+    assert 700 * 2_000_000 <= final[2].detected_ns <= 720 * 2_000_000
+    # latched steps flagging joint 0 only: each step's verdicts hold every flag seen so far
+    latched = [
+        (k, s)
+        for k, s in enumerate(steps)
+        if first.t_ns < s.t_ns < 700 * 2_000_000 and s.flags[0] and not s.flags[1:].any()
+    ]
+    assert len(latched) > 10
+    for k, s in latched:
+        assert s.verdicts[0].seen & int(s.flags[0]) == int(s.flags[0])
+        assert not s.changed
+        previous = steps[k - 1]
+        if previous.verdicts[0].seen == s.verdicts[0].seen:
+            assert previous.verdicts is s.verdicts  # nothing changed: one snapshot shared
