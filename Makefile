@@ -33,8 +33,17 @@ $(STAMPS)/build: $(STAMPS)/venv $(SRC_FILES) colcon.meta
 	@set +u; [ -z "$(ROS_SYSTEM)" ] || source $(ROS_SYSTEM); source $(VENV)/bin/activate; \
 	  colcon --log-base log build --symlink-install --base-paths src --event-handlers console_direct- > log/colcon-build.txt 2>&1 \
 	  || { cat log/colcon-build.txt; exit 1; }
-	@# numba compiles the kernels once into build/numba_cache; nodes then load them
+	@# numba compiles the kernels once into build/numba_cache; nodes then load them all
+	@# before they spin. Most compile at their first call, so short batch runs through
+	@# every law and observer (faults included) call each once here; otherwise the
+	@# first graph run compiled them inside its loop (0.6 s without a command).
 	./env.sh python -c "import sinus_robot_sim.plant_kernel, sinus_fdi_observer.kernels, sinus_ftc_controller.law_kernels"
+	@rm -rf build/warmup
+	@for run in adaptive:ts_rflo oflc:rflo flc:flo flc:gmo; do \
+	  ./env.sh python -m sinus_bringup.batch --scenario actuator_sensor --duration 1.3 \
+	    --controller $${run%%:*} --observer $${run##*:} --out build/warmup/$${run%%:*}_$${run##*:} \
+	    > build/warmup.log 2>&1 || { cat build/warmup.log; exit 1; }; \
+	done
 	@touch $@
 
 build: log $(STAMPS)/build

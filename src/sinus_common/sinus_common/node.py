@@ -85,6 +85,15 @@ def _takes_info(callback: Callable[..., Any]) -> bool:
         return True
 
 
+def _skip_in_rclpy_caller_search() -> None:
+    """Have rclpy's logger look past this module for the caller (its internal callers)."""
+    from rclpy.impl import rcutils_logger
+
+    here = os.path.realpath(__file__)
+    if here not in rcutils_logger._internal_callers:
+        rcutils_logger._internal_callers.append(here)
+
+
 class NodeLogger:
     """A node's logger that costs microseconds, not milliseconds.
 
@@ -105,6 +114,9 @@ class NodeLogger:
 
     def _log(self, severity: LoggingSeverity, message: str, kwargs: dict[str, Any]) -> bool:
         if kwargs:
+            # rclpy keys a filter's state by its caller: this module must not be it, or
+            # every call site would share one (and one severity: rclpy raises).
+            _skip_in_rclpy_caller_search()
             return bool(self._logger.log(message, severity, **kwargs))
         if not self._logger.is_enabled_for(severity):
             return False

@@ -165,9 +165,11 @@ def test_the_logger_does_not_read_source_files(
     assert logger.debug("below the level") is False
     assert logger.name == "logging_probe"
     monkeypatch.undo()
-    # rclpy's filters still work: they go to rclpy's logger
-    assert logger.warning("once", once=True) is True
-    assert logger.warning("once", once=True) is False
+    # rclpy's filters still work: they go to rclpy's logger, keyed by the real call site
+    # (two sites with filters at different severities do not collide)
+    said = [(logger.warning("once", once=True), logger.info("too", once=True)) for _ in range(2)]
+    assert said == [(True, True), (False, False)]
+    assert logger.error("throttled", throttle_duration_sec=10.0) is True
 
 
 def test_real_time_priority_is_asked_for_only_when_set(monkeypatch: pytest.MonkeyPatch) -> None:
