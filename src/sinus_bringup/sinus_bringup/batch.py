@@ -35,8 +35,10 @@ from sinus_bringup.engine.batch import (
     run_many,
 )
 from sinus_bringup.engine.compare import compare_with_bag
-from sinus_fdi_observer.observers import OBSERVERS
-from sinus_ftc_controller.controller_core import CONTROLLERS
+from sinus_common.params import ParameterError
+from sinus_common.plugins import PluginError
+from sinus_fdi_observer.plugins import observer_names
+from sinus_ftc_controller.plugins import law_names
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -44,8 +46,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         prog="python -m sinus_bringup.batch", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--scenario", required=True, help="catalogued name or a YAML path")
-    parser.add_argument("--controller", default="flc", choices=CONTROLLERS)
-    parser.add_argument("--observer", default="ts_rflo", choices=OBSERVERS)
+    parser.add_argument("--controller", default="flc", choices=law_names())
+    parser.add_argument("--observer", default="ts_rflo", choices=observer_names())
     parser.add_argument("--seed", type=int, default=0, help="seed (the first one with --seeds)")
     parser.add_argument(
         "--seeds",
@@ -96,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.seeds > 1:
             return _monte_carlo(a)
         result = run(a.scenario, a.controller, a.observer, a.seed, a.duration, a.rate)
-    except scenario_files.ScenarioError as exc:
+    except (scenario_files.ScenarioError, PluginError, ParameterError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     result.save(a.out)

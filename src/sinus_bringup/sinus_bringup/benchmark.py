@@ -19,7 +19,8 @@ from pathlib import Path
 from sinus_bringup import scenario_files
 from sinus_bringup.bench import perf, reliability
 from sinus_bringup.bench.benchmark import ENGINE_HELP, ENGINES, benchmark_fdi, benchmark_ftc
-from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.plugins import observer_names
+from sinus_ftc_controller.plugins import law_names
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,8 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     fdi.add_argument("--seeds", type=int, default=10)
     fdi.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)))
     fdi.add_argument("--scenarios", nargs="*", default=None, help="default: the catalogue")
-    fdi.add_argument("--observers", nargs="*", default=list(OBSERVERS), choices=OBSERVERS)
-    fdi.add_argument("--graph-observer", default="ts_rflo", choices=OBSERVERS)
+    observers = observer_names()  # the built-ins and the installed plug-ins
+    fdi.add_argument("--observers", nargs="*", default=list(observers), choices=observers)
+    fdi.add_argument("--graph-observer", default="ts_rflo", choices=observers)
     fdi.add_argument(
         "--normal-duration",
         type=float,
@@ -43,7 +45,15 @@ def main(argv: list[str] | None = None) -> int:
     ftc.add_argument("--out", type=Path, required=True)
     ftc.add_argument("--seeds", type=int, default=10)
     ftc.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)))
-    ftc.add_argument("--observer", default="ts_rflo", choices=OBSERVERS)
+    ftc.add_argument("--observer", default="ts_rflo", choices=observers)
+    ftc.add_argument(
+        "--controllers",
+        nargs="*",
+        default=None,
+        choices=law_names(),
+        help="on the faulty scenarios (default: flc, oflc, adaptive and every installed "
+        "control-law plug-in)",
+    )
     ftc.add_argument("--normal-duration", type=float, default=6.0)
     ftc.add_argument("--engine", default="ros", choices=ENGINES, help=ENGINE_HELP)
     perf.add_arguments(sub.add_parser("perf", help="speed: DDS floor, graph rates, core step"))

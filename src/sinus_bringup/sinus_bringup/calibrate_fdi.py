@@ -20,6 +20,7 @@ from sinus_bringup.analysis.calibrate_fdi import (
 )
 from sinus_fdi_observer.model import default_model_path, load_model
 from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.plugins import observer_names
 from sinus_fdi_observer.settings import default_settings_path
 
 
@@ -30,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     parser.add_argument("--margin", type=float, default=1.5)
     parser.add_argument("--out", type=Path, default=None, help="default: the source tree's file")
-    parser.add_argument("--observers", nargs="*", default=list(OBSERVERS), choices=OBSERVERS)
+    # default: the built-ins, whose sections the shipped settings file holds
+    parser.add_argument("--observers", nargs="*", default=list(OBSERVERS), choices=observer_names())
     parser.add_argument("--model", type=Path, default=None, help="default: the installed model")
     parser.add_argument(
         "--settings", type=Path, default=None, help="settings to start from (default: installed)"

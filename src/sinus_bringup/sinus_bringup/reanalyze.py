@@ -15,7 +15,7 @@ import yaml
 
 from sinus_bringup.analysis.reanalyze import InputError, error_line, print_summary, reanalyze
 from sinus_bringup.record.bag_io import BagError
-from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.plugins import observer_names
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("bag", type=Path, metavar="BAG", help="bag or run directory")
     parser.add_argument(
-        "--observer", choices=OBSERVERS, default=None, help="default: the one the run used"
+        "--observer", choices=observer_names(), default=None, help="default: the one the run used"
     )
     parser.add_argument(
         "--params",

@@ -18,7 +18,7 @@ from sinus_bringup.analysis.reanalyze import InputError, error_line
 from sinus_bringup.record.bag_io import BagError
 from sinus_bringup.reports.report import build_report
 from sinus_fdi_observer.model import DEFAULT_HORIZON
-from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.plugins import observer_names
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
         "--observers",
         nargs="*",
         default=[],
-        choices=OBSERVERS,
+        choices=observer_names(),
         help="also replay these observers on each run and draw them beside the recorded one",
     )
     parser.add_argument(

@@ -20,9 +20,9 @@ from sinus_bringup import scenario_files
 from sinus_bringup.analysis.fdi_score import fault_lines
 from sinus_bringup.analysis.realtime import realtime_line
 from sinus_bringup.analysis.summary import tip_error_text
+from sinus_bringup.record.live import DEFAULT_PORT
 from sinus_bringup.run.coordinator import Run, discard_unstarted
 from sinus_bringup.run.options import (
-    CONTROLLERS,
     INJECTOR_NAMES,
     KILLABLE,
     MODES,
@@ -32,7 +32,8 @@ from sinus_bringup.run.options import (
 )
 from sinus_bringup.run.processes import OrchestrationError
 from sinus_common import contract
-from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.plugins import observer_names
+from sinus_ftc_controller.plugins import law_names
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,9 +41,17 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m sinus_bringup.scenario", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--scenario", required=True, help="catalogued name or a YAML path")
-    parser.add_argument("--controller", default="flc", choices=CONTROLLERS)
     parser.add_argument(
-        "--observer", default="ts_rflo", choices=OBSERVERS, help="the diagnosis node's observer"
+        "--controller",
+        default="flc",
+        choices=law_names(),
+        help="the control law (built-in or an installed plug-in)",
+    )
+    parser.add_argument(
+        "--observer",
+        default="ts_rflo",
+        choices=observer_names(),
+        help="the diagnosis node's observer (built-in or an installed plug-in)",
     )
     parser.add_argument(
         "--duration",
@@ -88,6 +97,16 @@ def build_parser() -> argparse.ArgumentParser:
         "may be given more than once",
     )
     parser.add_argument(
+        "--live",
+        metavar="PORT",
+        type=int,
+        nargs="?",
+        const=DEFAULT_PORT,
+        default=0,
+        help=f"watch the run live: the recorder serves every topic at ws://localhost:PORT "
+        f"(default {DEFAULT_PORT}) for the Foxglove app (Open connection, Foxglove WebSocket)",
+    )
+    parser.add_argument(
         "--restart-after",
         metavar="S",
         type=float,
@@ -112,6 +131,8 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         parser.error("--duration must be positive")
     if not 10.0 <= a.rate <= 5000.0:
         parser.error("--rate must be within 10..5000 Hz")
+    if not 0 <= a.live <= 65535:
+        parser.error("--live PORT must be within 1..65535")
     return RunOptions(
         scenario=a.scenario,
         controller=a.controller,
@@ -129,6 +150,7 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         kill_at_s=kill_at,
         restart_after_s=a.restart_after,
         injections=injections,
+        live_port=a.live,
     )
 
 

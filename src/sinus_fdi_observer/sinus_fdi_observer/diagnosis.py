@@ -57,6 +57,7 @@ from sinus_fdi_observer.observers import (
     OutputCorrector,
     StateSpaceModel,
 )
+from sinus_fdi_observer.plugins import ObserverContext, PluginObserver, observer_plugin
 from sinus_robot_sim.dynamics import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -273,9 +274,20 @@ def make_observer(
     nominal: PlantParams | None,
     corrector: OutputCorrector | None,
     residual_scale: FloatArray,
-) -> ModelObserver | MomentumObserver:
+    *,
+    driven_by: str = "command",
+    plugin_params: Any = None,
+) -> ModelObserver | MomentumObserver | PluginObserver:
+    """The observer `kind`: a built-in (`observers.OBSERVERS`) or an installed plug-in
+    (`plugins.observer_plugin`, built with `plugin_params`, its checked parameters)."""
     if kind not in OBSERVERS:
-        raise ValueError(f"observer '{kind}' is not one of {', '.join(OBSERVERS)}")
+        plugin = observer_plugin(kind)
+        if plugin_params is None:
+            plugin_params = plugin.parameters({})  # its defaults (None without Params)
+        context = ObserverContext(
+            dt, nominal, model, corrector, gains, np.asarray(residual_scale, float), driven_by
+        )
+        return PluginObserver(plugin, context, plugin_params)
     if kind == "gmo":
         if nominal is None:
             raise ValueError("the momentum observer needs the nominal plant parameters")
@@ -295,11 +307,20 @@ class DiagnosisCore:
         *,
         nominal: PlantParams | None = None,
         corrector: OutputCorrector | None = None,
+        observer_params: Any = None,
     ) -> None:
+        """`observer_params`: a plug-in observer's parameter struct (`plugins`)."""
         self.config = config
         scale = np.asarray(config.position_threshold, float)
         self.obs_u = make_observer(
-            config.observer, model, config.gains, config.dt, nominal, corrector, scale
+            config.observer,
+            model,
+            config.gains,
+            config.dt,
+            nominal,
+            corrector,
+            scale,
+            plugin_params=observer_params,
         )
         self.obs_tau = make_observer(
             config.observer,
@@ -309,6 +330,8 @@ class DiagnosisCore:
             nominal,
             corrector,
             np.asarray(config.sensor_threshold, float),
+            driven_by="torque_sensor",
+            plugin_params=observer_params,
         )
         # The four channels' thresholds (rows: torque, position, sensor, fault), adapted
         # together; th_* are the rows.
@@ -385,14 +408,8 @@ class DiagnosisCore:
         return row
 
     def start(self, y: FloatArray, v: FloatArray, u: FloatArray) -> None:
-        if isinstance(self.obs_u, MomentumObserver):
-            self.obs_u.reset(y, v)
-        else:
-            self.obs_u.reset(y, u)
-        if isinstance(self.obs_tau, MomentumObserver):
-            self.obs_tau.reset(y, v)
-        else:
-            self.obs_tau.reset(y, u)
+        self.obs_u.start(y, v, u)
+        self.obs_tau.start(y, v, u)
         self.started = True
 
     def step(

@@ -36,12 +36,14 @@ from sinus_common import contract
 from sinus_common.conversions import diagnostic_status, joint_state, time_msg
 from sinus_common.joints import ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.plugins import PluginError, declare_parameters
 from sinus_common.reading import MessageError, stamp_ns
 from sinus_fdi_observer.builder import build_diagnosis_core, input_gates, nominal_plant
 from sinus_fdi_observer.diagnosis import DiagnosisStep
 from sinus_fdi_observer.model import ModelError
 from sinus_fdi_observer.params import DiagnosisNodeConfig
 from sinus_fdi_observer.pipeline import Measurement, StepPairer
+from sinus_fdi_observer.plugins import is_builtin, observer_plugin
 from sinus_fdi_observer.settings import SettingsError
 from sinus_fdi_observer.status import (
     DiagnosticsThrottle,
@@ -58,10 +60,18 @@ class DiagnosisNode(GraphNode):
         super().__init__("diagnosis", **kwargs)
         self.config = config = self.declare_struct(DiagnosisNodeConfig)
         try:
+            # A plug-in observer's own parameters: declared as <name>.<parameter>.
+            plugin_params = None
+            if not is_builtin(config.observer):
+                plugin = observer_plugin(config.observer)
+                plugin_params = declare_parameters(self.declare, plugin, self.get_name())
             nominal = nominal_plant(config)
-            self.core = build_diagnosis_core(config, nominal)
+            self.core = build_diagnosis_core(config, nominal, observer_params=plugin_params)
         except (ModelError, SettingsError, ConfigError, OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
+        # A plug-in observer that failed at run time (PluginError's line): no estimates
+        # from then on, every joint STALE, as for an observer that stopped.
+        self.observer_failed: str | None = None
         self.gates = input_gates(config, nominal)
         self.inputs = InputStatus(self.gates, self.get_name())
         self.observer = config.observer
@@ -190,9 +200,26 @@ class DiagnosisNode(GraphNode):
 
     def process(self) -> None:
         for m, u in self.pairer.ready():
-            step = self.core.step(m.t_ns, m.position, m.velocity, m.effort, u)
+            if self.observer_failed is None:
+                try:
+                    step = self.core.step(m.t_ns, m.position, m.velocity, m.effort, u)
+                except PluginError as exc:
+                    self.observer_failed = f"observer failed at {m.t_ns * 1e-9:.3f} s: {exc}"
+                    self.get_logger().error(self.observer_failed)
+            if self.observer_failed is not None:
+                # taken, not stepped: STALE with the reason, at the status period
+                self.watch.stepped(m.t_ns, self._clock_ns(), time.monotonic_ns())
+                if self.throttle.due(m.t_ns, False) or self.throttle_first_failure():
+                    self.publish_stale(m.t_ns, self.observer_failed)
+                continue
             self.watch.stepped(step.t_ns, self._clock_ns(), time.monotonic_ns())
             self.publish(step)
+
+    def throttle_first_failure(self) -> bool:
+        """True once: the failure's first STALE goes out at once."""
+        first = not getattr(self, "_failure_reported", False)
+        self._failure_reported = True
+        return first
 
     def check_stale(self) -> None:
         """Real time: every joint STALE once no measurement was stepped for stale_after_s,

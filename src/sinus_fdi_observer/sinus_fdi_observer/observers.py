@@ -218,6 +218,10 @@ class ModelObserver:
         self.sensor_hold = np.zeros(N_JOINTS, dtype=bool)
         self.sensor_offset = np.zeros(N_JOINTS)
 
+    def start(self, y0: FloatArray, v0: FloatArray, u0: FloatArray) -> None:
+        """`plugins.ObserverBank.start`: the model's state from the reading and torque."""
+        self.reset(y0, u0)
+
     def reset(self, y0: FloatArray, u0: FloatArray) -> None:
         self.x = self.model.initial_state(np.asarray(y0, float), np.asarray(u0, float)).copy()
         self.fault = np.zeros(N_JOINTS)
@@ -380,6 +384,10 @@ class MomentumObserver:
         self.inertia_prev: FloatArray | None = None
         self.fault = np.zeros(N_JOINTS)
         self.residual_scale = np.ones(N_JOINTS)
+
+    def start(self, y0: FloatArray, v0: FloatArray, u0: FloatArray) -> None:
+        """`plugins.ObserverBank.start`: the momentum from the reading and velocity."""
+        self.reset(y0, v0)
 
     def reset(self, y0: FloatArray, v0: FloatArray) -> None:
         inertia, _, _, _ = dynamics_terms(y0, v0, self.params)

@@ -13,13 +13,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sinus_common.params import param
+from sinus_common.plugins import PluginError
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_fdi_observer.pipeline import MODELS
+from sinus_fdi_observer.plugins import GROUP, observer_plugin
 
 
 @dataclass(frozen=True)
 class DiagnosisNodeConfig:
-    observer: str = param("ts_rflo", f"Fault observer: one of {OBSERVERS}.")
+    observer: str = param(
+        "ts_rflo",
+        f"Fault observer: one of {OBSERVERS}, or an installed plug-in (entry point group "
+        f"{GROUP}; its parameters are <name>.<parameter>).",
+    )
     model: str = param("fuzzy_arx_laguerre", f"Identified model the observer runs on: {MODELS}.")
     model_file: str = param("", "Identified model YAML (empty: the installed config/model.yaml).")
     settings_file: str = param(
@@ -66,7 +72,12 @@ class DiagnosisNodeConfig:
 
     def validate(self) -> None:
         if self.observer not in OBSERVERS:
-            raise ValueError(f"parameter observer: '{self.observer}' is not one of {OBSERVERS}")
+            try:
+                observer_plugin(self.observer)
+            except PluginError as exc:
+                # "parameter observer: 'x' is not one of ..." as for the built-ins
+                problem = str(exc).removeprefix("observer ")
+                raise ValueError(f"parameter observer: {problem}") from None
         if self.model not in MODELS:
             raise ValueError(f"parameter model: '{self.model}' is not one of {MODELS}")
 

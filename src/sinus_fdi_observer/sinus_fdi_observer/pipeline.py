@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -18,6 +19,7 @@ import numpy.typing as npt
 from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
 from sinus_fdi_observer.model import IdentifiedModel, load_model
 from sinus_fdi_observer.observers import OutputCorrector, StateSpaceModel
+from sinus_fdi_observer.plugins import needs_model
 from sinus_fdi_observer.settings import diagnosis_config
 from sinus_robot_sim.dynamics import PlantParams
 
@@ -45,17 +47,23 @@ def build_core(
     nominal: PlantParams,
     variant: str = "fuzzy_arx_laguerre",
     identified: IdentifiedModel | None = None,
+    observer_params: Any = None,
 ) -> DiagnosisCore:
+    """The diagnosis core of `observer` (a built-in or an installed plug-in, with its
+    checked parameter struct `observer_params`) on the settings and model files; the
+    model is read only for observers that run on it (`plugins.needs_model`)."""
     config = diagnosis_config(settings_path, observer)
     model: StateSpaceModel | None = None
     corrector: OutputCorrector | None = None
-    if observer != "gmo":
+    if needs_model(observer):
         if identified is None:
             if model_path is None:
                 raise ValueError("a model file is needed for this observer")
             identified = load_model(model_path)
         model, corrector = select_model(identified, variant)
-    return DiagnosisCore(config, model, nominal=nominal, corrector=corrector)
+    return DiagnosisCore(
+        config, model, nominal=nominal, corrector=corrector, observer_params=observer_params
+    )
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from sinus_common.joints import N_JOINTS
 from sinus_common.yaml_errors import describe
 from sinus_fdi_observer.diagnosis import DiagnosisConfig, ThresholdShape
 from sinus_fdi_observer.observers import OBSERVERS, ObserverGains
+from sinus_fdi_observer.plugins import plugin_settings
 
 SHARED_KEYS = {
     "dt",
@@ -115,20 +116,29 @@ def read_settings(path: str | os.PathLike[str]) -> dict[str, Any]:
 def diagnosis_config(
     path: str | os.PathLike[str], observer: str, overrides: dict[str, Any] | None = None
 ) -> DiagnosisConfig:
-    """The configuration of `observer` from the file at `path` (validated)."""
-    if observer not in OBSERVERS:
-        raise SettingsError(f"observer '{observer}' is not one of {', '.join(OBSERVERS)}")
+    """The configuration of `observer` from the file at `path` (validated). A plug-in
+    observer (`plugins`) without an ``observers.<name>`` section in the file takes the
+    section it ships (its ``settings``)."""
     data = read_settings(path)
     where = str(path)
     _unknown(data, SHARED_KEYS, where)
     observers = data.get("observers")
-    if not isinstance(observers, dict) or observer not in observers:
-        raise SettingsError(f"{where}: observers.{observer}: missing section")
-    section = observers[observer]
-    if not isinstance(section, dict):
-        raise SettingsError(f"{where}: observers.{observer}: expected a mapping")
-    section = {**section, **(overrides or {})}
     owhere = f"{where}: observers.{observer}"
+    if isinstance(observers, dict) and observer in observers:
+        section = observers[observer]
+    elif observer in OBSERVERS:
+        raise SettingsError(f"{where}: observers.{observer}: missing section")
+    else:
+        shipped = plugin_settings(observer)  # PluginError (a ValueError) if not installed
+        if shipped is None:
+            raise SettingsError(
+                f"{where}: observers.{observer}: missing section (and the plug-in ships "
+                "no settings of its own)"
+            )
+        section, owhere = dict(shipped), f"observer plug-in '{observer}': settings"
+    if not isinstance(section, dict):
+        raise SettingsError(f"{owhere}: expected a mapping")
+    section = {**section, **(overrides or {})}
     _unknown(section, OBSERVER_KEYS, owhere)
     shape_data = data.get("shape", {})
     if not isinstance(shape_data, dict):

@@ -27,12 +27,13 @@ And the node's fail-safe pieces, pure so that the batch engine can use them too:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from sinus_common.joints import N_JOINTS
+from sinus_common.plugins import PluginError
 from sinus_ftc_controller.flc import FeedbackLinearizationController, FlcConfig
 from sinus_ftc_controller.oflc import (
     DEFAULT_CHANGE_FULL_SCALE,
@@ -45,13 +46,14 @@ from sinus_ftc_controller.oflc import (
     AdaptiveFuzzyOflc,
     ObserverBasedFlc,
 )
+from sinus_ftc_controller.plugins import LawContext, PluginLaw, law_plugin
 from sinus_robot_sim.dynamics import PlantParams
 
 if TYPE_CHECKING:  # params imports this module's names
     from sinus_ftc_controller.params import ControllerConfig
 
 FloatArray = npt.NDArray[np.float64]
-ControlLaw = FeedbackLinearizationController | ObserverBasedFlc | AdaptiveFuzzyOflc
+ControlLaw = FeedbackLinearizationController | ObserverBasedFlc | AdaptiveFuzzyOflc | PluginLaw
 
 CONTROLLERS = ("flc", "oflc", "adaptive")
 #: Laws that use the observer's estimates.
@@ -76,13 +78,22 @@ def build_law(
     change_full_scale: Sequence[float] = DEFAULT_CHANGE_FULL_SCALE,
     alpha_reference: float = 0.0,
     alpha_smoothing_s: float = 0.02,
+    rate_hz: float = 500.0,
+    law_params: Any = None,
 ) -> ControlLaw:
-    """The control law `kind` with the node's parameters (saturation at max_torque).
+    """The control law `kind` with the node's parameters (saturation at max_torque): a
+    built-in (`CONTROLLERS`) or an installed plug-in (`plugins.law_plugin`, built with
+    its checked parameter struct `law_params` at `rate_hz`).
 
-    `alpha_reference` 0 takes alpha_online(0, 0). Raises ValueError on a bad value.
+    `alpha_reference` 0 takes alpha_online(0, 0). Raises ValueError on a bad value
+    (PluginError, one line naming it, for a plug-in).
     """
     if kind not in CONTROLLERS:
-        raise ValueError(f"parameter controller: '{kind}' is not one of {', '.join(CONTROLLERS)}")
+        plugin = law_plugin(kind)
+        if law_params is None:
+            law_params = plugin.parameters({})  # its defaults (None without Params)
+        context = LawContext(nominal, np.asarray(nominal.max_torque, dtype=float), 1.0 / rate_hz)
+        return PluginLaw(plugin, context, law_params)
     config = FlcConfig(
         kp=np.asarray(kp),
         kd=np.asarray(kd),
@@ -110,8 +121,11 @@ def build_law(
     return AdaptiveFuzzyOflc(config, nominal, adaptive)
 
 
-def law_from_config(config: ControllerConfig, nominal: PlantParams) -> ControlLaw:
-    """The control law `config.controller` with the struct's options (as the node)."""
+def law_from_config(
+    config: ControllerConfig, nominal: PlantParams, law_params: Any = None
+) -> ControlLaw:
+    """The control law `config.controller` with the struct's options (as the node);
+    `law_params`: a plug-in law's parameter struct."""
     return build_law(
         config.controller,
         nominal,
@@ -124,18 +138,32 @@ def law_from_config(config: ControllerConfig, nominal: PlantParams) -> ControlLa
         change_full_scale=config.fuzzy_change_full_scale,
         alpha_reference=config.alpha_reference,
         alpha_smoothing_s=config.alpha_smoothing_s,
+        rate_hz=config.rate_hz,
+        law_params=law_params,
     )
 
 
-def build_controller(config: ControllerConfig, nominal: PlantParams) -> ControllerCore:
+def fallback_law(config: ControllerConfig, nominal: PlantParams) -> FeedbackLinearizationController:
+    """The FLC with the struct's base gains: what replaces a plug-in law that failed."""
+    law = build_law("flc", nominal, kp=config.kp, kd=config.kd, ki=config.ki)
+    assert isinstance(law, FeedbackLinearizationController)
+    return law
+
+
+def build_controller(
+    config: ControllerConfig, nominal: PlantParams, law_params: Any = None
+) -> ControllerCore:
     """The node's ControllerCore for `config` (law, dither, seed) on the nominal model:
-    what the batch engine builds to compute the graph's commands bit for bit."""
+    what the batch engine builds to compute the graph's commands bit for bit.
+    `law_params`: a plug-in law's parameter struct (`params.law_parameters`)."""
+    law = law_from_config(config, nominal, law_params)
     return ControllerCore(
-        law_from_config(config, nominal),
+        law,
         nominal.max_torque,
         dither_nm=config.dither_nm,
         seed=config.seed,
         dither_hold_steps=config.dither_hold_steps,
+        fallback=fallback_law(config, nominal) if isinstance(law, PluginLaw) else None,
     )
 
 
@@ -155,12 +183,22 @@ class ControllerCore:
         dither_nm: npt.ArrayLike = (0.0,) * N_JOINTS,
         seed: int = 0,
         dither_hold_steps: int = DEFAULT_DITHER_HOLD_STEPS,
+        fallback: FeedbackLinearizationController | None = None,
     ) -> None:
         dither = np.asarray(dither_nm, dtype=float)
         if dither.shape != (N_JOINTS,) or np.any(dither < 0.0):
             raise ValueError("parameter dither_nm: expected four non-negative torques")
         self.law = law
         self.uses_estimates = not isinstance(law, FeedbackLinearizationController)
+        # A plug-in law: its name, the FLC that replaces it if it fails, and the failure
+        # (PluginError's line; None while it works).
+        self.plugin = law.kind if isinstance(law, PluginLaw) else None
+        if isinstance(law, PluginLaw):
+            self.uses_estimates = law.uses_estimates
+            if fallback is None:
+                raise ValueError(f"control law plug-in '{law.kind}': no fallback law given")
+        self.fallback = fallback
+        self.law_failure: str | None = None
         self.torque_limit = np.asarray(torque_limit, dtype=float)
         self.dither = dither
         self.dithered = bool(np.any(dither > 0.0))
@@ -208,7 +246,16 @@ class ControllerCore:
         self.prev_state_ns = t_ns
         alpha: FloatArray | None = None
         law = self.law
-        if isinstance(law, FeedbackLinearizationController):
+        if isinstance(law, PluginLaw):
+            try:
+                tau = law.step(q, qd, q_d, qd_d, qdd_d, dt, estimates)
+            except PluginError as exc:
+                # Never a torque from it: the FLC on the measurement from now on.
+                self.law_failure = f"control law failed at {t_ns * 1e-9:.3f} s: {exc}"
+                assert self.fallback is not None  # (__init__)
+                self.law = self.fallback
+                tau = self.fallback.step(q, qd, q_d, qd_d, qdd_d, dt)
+        elif isinstance(law, FeedbackLinearizationController):
             tau = law.step(q, qd, q_d, qd_d, qdd_d, dt)
         else:
             f_hat, s_hat = estimates if estimates is not None else (None, None)

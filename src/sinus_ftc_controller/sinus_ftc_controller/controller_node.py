@@ -31,12 +31,14 @@ from sinus_common.conversions import diagnostic_status, joint_state, time_msg
 from sinus_common.gates import InputGate
 from sinus_common.joints import ConfigError
 from sinus_common.node import GraphNode, StartupError, run
+from sinus_common.plugins import declare_parameters
 from sinus_common.reading import MessageError
 from sinus_common.safety import publisher_names, sequence_number
 from sinus_common.timing import LoopTiming
 from sinus_ftc_controller.pairing import ACTUATOR, ENCODER, Estimates, Pair
 from sinus_ftc_controller.params import ControllerConfig
 from sinus_ftc_controller.parts import build_parts
+from sinus_ftc_controller.plugins import is_builtin, law_plugin
 from sinus_ftc_controller.status import STALE_MESSAGE
 from sinus_ftc_controller.supervisor import LawInputs
 from sinus_robot_sim.dynamics import load_plant_params
@@ -54,6 +56,11 @@ class ControllerNode(GraphNode):
         self.uses_estimates = cfg.uses_estimates
         self.is_lockstep = self.lockstep()
         try:
+            # A plug-in law's own parameters: declared as <name>.<parameter>.
+            law_params = None
+            if not is_builtin(cfg.controller):
+                plugin = law_plugin(cfg.controller)
+                law_params = declare_parameters(self.declare, plugin, self.get_name())
             parts = build_parts(
                 cfg,
                 load_plant_params(cfg.params_file or default_plant_file()),
@@ -61,6 +68,7 @@ class ControllerNode(GraphNode):
                 adopt_after_ns=adopt_after_ns,
                 clear_after_ns=clear_after_ns,
                 epoch=lambda: self.wall_time(),
+                law_params=law_params,
             )
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
@@ -246,7 +254,10 @@ class ControllerNode(GraphNode):
         elif step.released:
             recover_s = self.supervisor.hold.recover_ns * 1e-9
             log.info(f"back to the setpoints over {recover_s:g} s")
+        failed_before = self.core.law_failure
         t, tau = step.stamp_ns, step.command(self.core)
+        if self.core.law_failure != failed_before:
+            log.error(f"{self.core.law_failure}; the FLC on the measurement from now on")
         self.pub_command(joint_state(t, effort=tau))
         if self.timing is not None:
             self.timing.answer(t, self.now_ns())

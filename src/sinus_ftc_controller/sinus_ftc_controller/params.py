@@ -12,10 +12,13 @@ plant, the bridge and the controller declare alike (`GraphNode.declare_sender_ti
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from sinus_common.joints import N_JOINTS
 from sinus_common.params import param
+from sinus_common.plugins import PluginError
 from sinus_ftc_controller import oflc
 from sinus_ftc_controller.controller_core import (
     CONTROLLERS,
@@ -23,6 +26,7 @@ from sinus_ftc_controller.controller_core import (
     FUZZY_INPUTS,
     OBSERVER_BASED,
 )
+from sinus_ftc_controller.plugins import GROUP, law_plugin, uses_estimates
 
 #: The master console's velocity limit per joint [m/s, rad/s x3], the default of its
 #: `velocity_limit` (sinus_master_input.console.DEFAULT_VELOCITY_LIMIT; a test holds them
@@ -34,7 +38,11 @@ CONSOLE_VELOCITY_LIMIT: tuple[float, ...] = (0.05, 4.0, 5.0, 3.0)
 class ControllerConfig:
     """Every parameter of the controller node (the ROS names), defaults as the node's."""
 
-    controller: str = param("flc", f"Control law: one of {CONTROLLERS}.")
+    controller: str = param(
+        "flc",
+        f"Control law: one of {CONTROLLERS}, or an installed plug-in (entry point group "
+        f"{GROUP}; its parameters are <name>.<parameter>).",
+    )
     kp: tuple[float, ...] = param(
         (oflc.DEFAULT_KP,) * N_JOINTS, "Proportional gain per joint [1/s^2]."
     )
@@ -196,14 +204,20 @@ class ControllerConfig:
 
     @property
     def uses_estimates(self) -> bool:
-        """The law takes the observer's estimates (oflc, adaptive)."""
-        return self.controller in OBSERVER_BASED
+        """The law takes the observer's estimates (oflc, adaptive; a plug-in that says
+        so)."""
+        if self.controller in CONTROLLERS:
+            return self.controller in OBSERVER_BASED
+        return uses_estimates(self.controller)
 
     def validate(self) -> None:
         if self.controller not in CONTROLLERS:
-            raise ValueError(
-                f"parameter controller: '{self.controller}' is not one of {', '.join(CONTROLLERS)}"
-            )
+            try:
+                law_plugin(self.controller)
+            except PluginError as exc:
+                # "parameter controller: 'x' is not one of ..." as for the built-ins
+                problem = str(exc).removeprefix("control law ")
+                raise ValueError(f"parameter controller: {problem}") from None
         if self.fuzzy_inputs not in FUZZY_INPUTS:
             raise ValueError(
                 f"parameter fuzzy_inputs: '{self.fuzzy_inputs}' is not one of "
@@ -215,3 +229,17 @@ class ControllerConfig:
             raise ValueError("parameter recover_velocity: expected positive values")
         if len(self.recover_velocity) != N_JOINTS:
             raise ValueError("parameter recover_velocity: expected four values")
+
+
+def law_parameters(config: ControllerConfig, values: Mapping[str, Any] | None) -> Any:
+    """The parameter struct of `config.controller` when it is a plug-in law, from
+    `values` (its parameters without the ``<name>.`` prefix; PluginError naming the
+    plug-in and the parameter); None for a built-in (`values` must then be empty)."""
+    if config.controller in CONTROLLERS:
+        if values:
+            raise PluginError(
+                f"control law {config.controller} is built in: no parameters "
+                f"{', '.join(f'{config.controller}.{k}' for k in sorted(values))}"
+            )
+        return None
+    return law_plugin(config.controller).parameters(values, source="controller")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from sinus_common import contract
 from sinus_common.safety import IntruderMonitor
@@ -53,12 +54,14 @@ def build_parts(
     adopt_after_ns: int,
     clear_after_ns: int,
     epoch: Callable[[], float],
+    law_params: Any = None,
 ) -> ControllerParts:
     """The pieces for `cfg` on the nominal plant; `lockstep`: the graph runs on the
     plant's /clock; `adopt_after_ns`, `clear_after_ns`: the intruder guard's sender
-    timing; `epoch`: the wall clock (s since the epoch) dating intruder episodes.
+    timing; `epoch`: the wall clock (s since the epoch) dating intruder episodes;
+    `law_params`: a plug-in law's parameter struct (`params.law_parameters`).
     Raises ValueError (ConfigError) on a configuration the law refuses."""
-    core = build_controller(cfg, nominal)
+    core = build_controller(cfg, nominal, law_params)
     period_ns = step_period_ns(cfg.rate_hz)
     link = LinkMonitor(period_ns, round(cfg.link_age_warn_s * 1e9), round(cfg.link_clean_s * 1e9))
     supervisor = HoldSupervisor(

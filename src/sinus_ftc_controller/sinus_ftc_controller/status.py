@@ -3,7 +3,8 @@
 One status per thing diagnosed, with stable names: `controller: <joint>` (saturation;
 the gain scale under adaptive), `controller: estimates` (oflc / adaptive: "observer
 estimates stale: FLC on the measurement" WARN while steps fall back), `controller:
-setpoints`, `controller: state`, `controller: intruders`, `controller: master link`
+setpoints`, `controller: state`, `controller: intruders`, `controller: master link`,
+`controller: law` (a plug-in law only: ERROR once it failed and the FLC took over)
 (missing, late and reordered setpoints) and `controller: input` (the input gates). Each
 is a plain (level, message, values) tuple; the node makes DiagnosticStatus of them
 (`sinus_common.conversions.diagnostic_status`) and publishes them on every change of
@@ -89,6 +90,7 @@ class ControllerStatus:
         joints = tuple(WARN if s else OK for s in self.core.saturated)
         return (
             *joints,
+            *((ERROR if self.core.law_failure else OK,) if self.core.plugin else ()),
             WARN if self.supervisor.estimates_stale else OK,
             self.setpoints_level(now),
             self.state_level(),
@@ -103,6 +105,8 @@ class ControllerStatus:
         out: list[NamedStatus] = [
             (f"controller: {name}", name, self.joint(j)) for j, name in enumerate(JOINT_NAMES)
         ]
+        if self.core.plugin is not None:
+            out.append(("controller: law", "controller", self.law()))
         if self.uses_estimates:
             out.append(("controller: estimates", "controller", self.estimates()))
         out.append(("controller: setpoints", "controller", self.setpoints(now)))
@@ -122,6 +126,14 @@ class ControllerStatus:
             "torque saturated" if sat else f"{self.kind} tracking",
             values,
         )
+
+    def law(self) -> Status:
+        """A plug-in law: OK while it runs, ERROR once it failed (the FLC took over)."""
+        failure = self.core.law_failure
+        values: dict[str, object] = {"controller": self.kind, "plugin": self.core.plugin}
+        if failure is None:
+            return OK, f"control law plug-in {self.kind} in use", values
+        return ERROR, f"{failure}; the FLC on the measurement", values
 
     def estimates(self) -> Status:
         stale = self.supervisor.estimates_stale

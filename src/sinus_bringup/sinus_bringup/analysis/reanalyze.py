@@ -65,10 +65,13 @@ from sinus_bringup.record.bag_io import BagInfo
 from sinus_common import contract
 from sinus_common import params as structs
 from sinus_common.joints import N_JOINTS
+from sinus_common.plugins import split_prefixed
+from sinus_fdi_observer.builder import observer_parameters
 from sinus_fdi_observer.diagnosis import DiagnosisCore, DiagnosisStep
 from sinus_fdi_observer.model import default_model_path, load_model
 from sinus_fdi_observer.params import DiagnosisNodeConfig
 from sinus_fdi_observer.pipeline import build_core, replay
+from sinus_fdi_observer.plugins import needs_model
 from sinus_fdi_observer.settings import default_settings_path, diagnosis_config, read_settings
 from sinus_robot_sim.dynamics import load_plant_params
 
@@ -120,6 +123,8 @@ class DiagnosisSetup:
     model: str
     params_file: Path
     source: str
+    # a plug-in observer's parameter struct (its <name>.<parameter> values), else None
+    observer_params: Any = None
 
     def describe(self) -> dict[str, Any]:
         def file(path: Path) -> dict[str, str]:
@@ -136,6 +141,11 @@ class DiagnosisSetup:
             "model_file": file(self.model_file),
             "params_file": file(self.params_file),
             "source": self.source,
+            **(
+                {"observer_parameters": structs.to_mapping(self.observer_params)}
+                if self.observer_params is not None
+                else {}
+            ),
         }
 
 
@@ -168,7 +178,9 @@ def diagnosis_parameters(data: dict[str, Any], where: Path) -> dict[str, Any]:
             merged.update(section["ros__parameters"])
     if not found:
         raise InputError(f"{where}: no 'diagnosis' (or '/**') section with ros__parameters")
-    out = {k: merged[k] for k in DIAGNOSIS_KEYS if k in merged}
+    # and a plug-in observer's own parameters (<name>.<parameter>), checked with the
+    # observer finally chosen (resolve_setup)
+    out = {k: merged[k] for k in merged if k in DIAGNOSIS_KEYS or "." in k}
     _diagnosis_struct(out, str(where))  # checked as the node checks them
     return out
 
@@ -215,6 +227,7 @@ def resolve_setup(
         chosen["observer"] = observer
         sources.append(f"--observer {observer}")
     config = _diagnosis_struct({k: v for k, v in chosen.items() if v}, "")
+    _, plugin_values = split_prefixed(chosen, f"{config.observer}.")
     setup = DiagnosisSetup(
         observer=config.observer,
         settings_file=Path(config.settings_file or default_settings_path()),
@@ -222,6 +235,7 @@ def resolve_setup(
         model=config.model,
         params_file=Path(config.params_file or _default_plant_file()),
         source="; ".join(sources) or "the diagnosis node's defaults",
+        observer_params=observer_parameters(config, plugin_values),
     )
     diagnosis_config(setup.settings_file, setup.observer)  # validate now, naming the file
     return setup, recorded_observer
@@ -256,7 +270,8 @@ def make_core(setup: DiagnosisSetup) -> DiagnosisCore:
         setup.model_file,
         load_plant_params(setup.params_file),
         setup.model,
-        identified=None if setup.observer == "gmo" else load_model(setup.model_file),
+        identified=load_model(setup.model_file) if needs_model(setup.observer) else None,
+        observer_params=setup.observer_params,
     )
 
 

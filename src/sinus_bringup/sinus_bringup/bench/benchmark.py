@@ -449,6 +449,14 @@ FTC_FAULTY = ("actuator", "sensor", "actuator_sensor")
 FTC_CONTROLLERS = ("flc", "oflc", "adaptive")
 
 
+def ftc_controllers() -> tuple[str, ...]:
+    """The FTC benchmark's controllers by default: the built-ins and every installed
+    control-law plug-in (scored beside them)."""
+    from sinus_ftc_controller.plugins import law_names
+
+    return FTC_CONTROLLERS + tuple(c for c in law_names() if c not in FTC_CONTROLLERS)
+
+
 def ftc_figure(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib
 
@@ -466,7 +474,7 @@ def ftc_figure(rows: list[dict[str, Any]], path: Path) -> None:
         means,
         yerr=[lows, highs],
         capsize=4,
-        color=[colors[r["controller"]] for r in rows],
+        color=[colors.get(r["controller"], "tab:blue") for r in rows],
     )
     ax.set_xticks(range(len(rows)), labels, fontsize=8)
     ax.set_yscale("log")
@@ -554,7 +562,8 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
     out: Path = args.out
     runs_dir = out / "runs"
     (runs_dir if args.engine == "ros" else out).mkdir(parents=True, exist_ok=True)
-    cells = [("normal", "adaptive")] + [(s, c) for s in FTC_FAULTY for c in FTC_CONTROLLERS]
+    controllers = tuple(getattr(args, "controllers", None) or ftc_controllers())
+    cells = [("normal", "adaptive")] + [(s, c) for s in FTC_FAULTY for c in controllers]
     matrix = [(s, c, seed) for s, c in cells for seed in range(args.seeds)]
     print(f"[ftc] {len(matrix)} runs, {args.jobs} at a time", flush=True)
     start = time.monotonic()
@@ -585,6 +594,7 @@ def benchmark_ftc(args: argparse.Namespace) -> int:
         "engine": args.engine,
         "seeds": args.seeds,
         "observer": args.observer,
+        "controllers": list(controllers),
         "rows": rows,
         "wall_time_s": time.monotonic() - start,
     }

@@ -45,7 +45,9 @@ from sinus_common.joints import JOINT_NAMES, N_JOINTS
 from sinus_common.reading import NS_PER_S
 from sinus_fdi_observer.diagnosis import DiagnosisStep
 from sinus_fdi_observer.observers import OBSERVERS
+from sinus_fdi_observer.plugins import observer_plugin
 from sinus_ftc_controller.controller_core import CONTROLLERS
+from sinus_ftc_controller.plugins import law_plugin
 from sinus_robot_sim.faults import FaultInjector
 from sinus_robot_sim.kinematics import tip_poses
 
@@ -210,10 +212,11 @@ def run(
         if isinstance(scenario, scenario_files.Scenario)
         else scenario_files.load(str(scenario))
     )
+    # a name neither built in nor an installed plug-in: PluginError (a ValueError)
     if controller not in CONTROLLERS:
-        raise ValueError(f"controller '{controller}' is not one of {', '.join(CONTROLLERS)}")
+        law_plugin(controller)
     if observer not in OBSERVERS:
-        raise ValueError(f"observer '{observer}' is not one of {', '.join(OBSERVERS)}")
+        observer_plugin(observer)
     params = node_parameters(
         plant,
         diagnosis,

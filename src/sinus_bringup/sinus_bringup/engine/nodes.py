@@ -19,12 +19,14 @@ from typing import Any, TypeVar
 from sinus_bringup import scenario_files
 from sinus_bringup.engine.step import Ring
 from sinus_common import params
-from sinus_fdi_observer.builder import build_diagnosis_core
+from sinus_common.plugins import split_prefixed
+from sinus_fdi_observer.builder import build_diagnosis_core, observer_parameters
 from sinus_fdi_observer.diagnosis import DiagnosisCore
 from sinus_fdi_observer.model import IdentifiedModel, default_model_path, load_model
 from sinus_fdi_observer.params import DiagnosisNodeConfig
+from sinus_fdi_observer.plugins import needs_model
 from sinus_ftc_controller.controller_core import build_controller
-from sinus_ftc_controller.params import ControllerConfig
+from sinus_ftc_controller.params import ControllerConfig, law_parameters
 from sinus_master_input import console
 from sinus_master_input.params import MasterConfig
 from sinus_robot_sim import slave
@@ -53,13 +55,25 @@ class NodeParameters:
     diagnosis: DiagnosisNodeConfig
     control: ControllerConfig
     master: MasterConfig
+    # a plug-in observer's / control law's parameter struct (None: a built-in)
+    observer_params: Any = None
+    law_params: Any = None
 
     def as_mappings(self) -> dict[str, dict[str, Any]]:
-        """By node, the parameters as a parameters file holds them."""
+        """By node, the parameters as a parameters file holds them (a plug-in's under
+        its ``<name>.`` prefix)."""
+        diagnosis = params.to_mapping(self.diagnosis)
+        control = params.to_mapping(self.control)
+        for out, name, struct in (
+            (diagnosis, self.diagnosis.observer, self.observer_params),
+            (control, self.control.controller, self.law_params),
+        ):
+            if struct is not None:
+                out.update({f"{name}.{k}": v for k, v in params.to_mapping(struct).items()})
         return {
             "plant": params.to_mapping(self.plant),
-            "diagnosis": params.to_mapping(self.diagnosis),
-            "control": params.to_mapping(self.control),
+            "diagnosis": diagnosis,
+            "control": control,
             "master": params.to_mapping(self.master),
         }
 
@@ -98,11 +112,20 @@ def node_parameters(
     run_master: dict[str, Any] = dict(run_plant)
     if sc is not None:
         run_master["trajectory"] = sc.trajectory
+    # A plug-in's parameters are the node's under its name: "<name>.<parameter>".
+    diagnosis_own, observer_given = split_prefixed(diagnosis or {}, f"{observer}.")
+    control_own, law_given = split_prefixed(control or {}, f"{controller}.")
+    diagnosis_struct = _struct(
+        DiagnosisNodeConfig, "diagnosis", {"observer": observer}, diagnosis_own
+    )
+    control_struct = _struct(ControllerConfig, "control", run_control, control_own)
     return NodeParameters(
         plant=_struct(PlantConfig, "plant", run_plant, plant),
-        diagnosis=_struct(DiagnosisNodeConfig, "diagnosis", {"observer": observer}, diagnosis),
-        control=_struct(ControllerConfig, "control", run_control, control),
+        diagnosis=diagnosis_struct,
+        control=control_struct,
         master=_struct(MasterConfig, "master", run_master, master),
+        observer_params=observer_parameters(diagnosis_struct, observer_given),
+        law_params=law_parameters(control_struct, law_given),
     )
 
 
@@ -125,16 +148,16 @@ def _identified(path: str) -> IdentifiedModel:
     return _CACHE[key]  # type: ignore[no-any-return]
 
 
-def diagnosis_core(config: DiagnosisNodeConfig) -> DiagnosisCore:
+def diagnosis_core(config: DiagnosisNodeConfig, observer_params: Any = None) -> DiagnosisCore:
     """A fresh diagnosis core as the node builds it (`builder.build_diagnosis_core`).
     Building one designs the observers' Kalman gains (0.1-0.4 s); a process builds each
     kind once and hands out deep copies, which start in the same state (the identified
     model and the nominal parameters, read only, are shared)."""
     nominal = plant_params(config.params_file)
-    identified = None if config.observer == "gmo" else _identified(config.model_file)
-    key = ("core", repr(config))
+    identified = _identified(config.model_file) if needs_model(config.observer) else None
+    key = ("core", repr((config, observer_params)))
     if key not in _CACHE:
-        _CACHE[key] = build_diagnosis_core(config, nominal, identified)
+        _CACHE[key] = build_diagnosis_core(config, nominal, identified, observer_params)
     memo: dict[int, Any] = {id(nominal): nominal}
     if identified is not None:
         memo[id(identified)] = identified
@@ -165,8 +188,8 @@ def build_ring(
     teleop = console.console_teleop(
         trajectory, p.master.rate_hz, p.master.motion_scale, p.master.velocity_limit
     )
-    core = diagnosis_core(p.diagnosis)
-    ctl = build_controller(p.control, plant_params(p.control.params_file))
+    core = diagnosis_core(p.diagnosis, p.observer_params)
+    ctl = build_controller(p.control, plant_params(p.control.params_file), p.law_params)
     dt_ns = slave.step_period_ns(p.plant.rate_hz)
     end_ns = round(duration_s * 1e9)
     n_steps = -(-end_ns // dt_ns)  # the plant steps until t >= duration, then publishes

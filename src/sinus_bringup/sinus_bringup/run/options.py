@@ -39,6 +39,7 @@ class RunOptions:
     # --inject: (kind, topic, at_s, for_s or None) each; see sinus_bringup.run.injector
     injections: tuple[tuple[str, str, float, float | None], ...] = ()
     layout: str = "per-node"  # run.graph.LAYOUTS: which nodes share a process
+    live_port: int = 0  # serve the recorded topics at ws://localhost:PORT (0: no live view)
 
     @property
     def lockstep(self) -> bool:
@@ -46,8 +47,11 @@ class RunOptions:
 
     @property
     def observer_based(self) -> bool:
-        """The controller reads the diagnosis node's estimates (oflc, adaptive)."""
-        return self.controller in ("oflc", "adaptive")
+        """The controller reads the diagnosis node's estimates (oflc, adaptive, a plug-in
+        law that says so)."""
+        from sinus_ftc_controller.plugins import uses_estimates
+
+        return uses_estimates(self.controller)
 
 
 def add_layout_argument(parser: argparse.ArgumentParser) -> None:

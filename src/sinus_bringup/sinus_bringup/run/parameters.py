@@ -15,6 +15,7 @@ from sinus_bringup.record.params import RecorderConfig
 from sinus_bringup.run.graph import NODE_NAMES
 from sinus_bringup.run.options import RunOptions
 from sinus_common import params as structs
+from sinus_common.plugins import Plugin, PluginError, split_prefixed
 from sinus_common.yaml_errors import describe
 from sinus_fdi_observer.params import DiagnosisNodeConfig
 from sinus_ftc_controller.params import ControllerConfig
@@ -46,7 +47,11 @@ def node_parameters(
         "stop_flush_s": 5.0,
     }
     return {
-        "recorder": {**common, "bag_path": str(run_dir / "bag")},
+        "recorder": {
+            **common,
+            "bag_path": str(run_dir / "bag"),
+            **({"live_port": opts.live_port} if opts.live_port else {}),
+        },
         "plant": {
             **common,
             "rate_hz": opts.rate_hz,
@@ -97,17 +102,19 @@ def check_config_files(params: dict[str, dict[str, Any]]) -> None:
     """Load every configuration file the nodes will read, before anything starts, so a
     malformed one is reported naming the file the user gave (ScenarioError)."""
     from sinus_fdi_observer.model import load_model
+    from sinus_fdi_observer.plugins import needs_model
     from sinus_fdi_observer.settings import diagnosis_config
     from sinus_robot_sim.dynamics import load_plant_params
 
     observer = str(params["diagnosis"].get("observer", "ts_rflo"))
+    model_needed = needs_model(observer)
     for (node, param), default in default_files().items():
         if param == "scenario_file":
             continue  # loaded (and checked) with the scenario
         path = Path(str(params[node].get(param) or default))
         try:
             if param == "model_file":
-                if observer != "gmo":
+                if model_needed:
                     load_model(path)
             elif param == "settings_file":
                 diagnosis_config(path, observer)
@@ -191,16 +198,42 @@ def _node_overrides(path: Path, node: str, values: Any, managed: dict[str, Any])
                 f"{path}: {node}.{key}: {value!r} is not a parameter value (a number, "
                 "string, bool, or a non-empty list of one kind)"
             )
-        _check_against_structs(path, node, str(key), value)
+        _check_against_structs(path, node, str(key), value, managed)
     return dict(values)
 
 
-def _check_against_structs(path: Path, node: str, key: str, value: Any) -> None:
+def _plugin(node: str, values: dict[str, Any]) -> Plugin | None:
+    """The plug-in the node's parameters choose (its observer or control law), if any;
+    PluginError (one line) when the chosen one is missing or cannot be loaded."""
+    from sinus_fdi_observer.plugins import is_builtin as builtin_observer
+    from sinus_fdi_observer.plugins import observer_plugin
+    from sinus_ftc_controller.plugins import is_builtin as builtin_law
+    from sinus_ftc_controller.plugins import law_plugin
+
+    if node == "diagnosis":
+        observer = str(values.get("observer", "ts_rflo"))
+        return None if builtin_observer(observer) else observer_plugin(observer)
+    if node == "controller":
+        law = str(values.get("controller", "flc"))
+        return None if builtin_law(law) else law_plugin(law)
+    return None
+
+
+def _check_against_structs(
+    path: Path, node: str, key: str, value: Any, managed: dict[str, Any] | None = None
+) -> None:
     """A --params value checked as the node will check it: a parameter of one of its
-    structs, of the field's kind, within the field's range."""
+    structs (or of the plug-in its observer / controller parameter chooses, by its
+    prefixed name), of the field's kind, within the field's range."""
     known: dict[str, tuple[Any, structs.ParamInfo]] = {"use_sim_time": (False, _SIM_TIME)}
     for cls in NODE_STRUCTS[node]:
         known.update({name: (default, info) for name, default, info in structs.fields(cls)})
+    try:
+        plugin = _plugin(node, managed or {})
+    except PluginError as exc:
+        raise scenario_files.ScenarioError(f"{path}: {node}: {exc}") from None
+    if plugin is not None:
+        known.update({name: (default, info) for name, default, info in plugin.fields()})
     if key not in known:
         raise scenario_files.ScenarioError(
             f"{path}: {node}.{key}: node {node} has no parameter {key} "
@@ -227,6 +260,13 @@ def check_structs(params: dict[str, dict[str, Any]], source: str) -> None:
                 structs.from_mapping(cls, mine, source=f"{source}: {node}")
             except structs.ParameterError as exc:
                 raise scenario_files.ScenarioError(str(exc)) from None
+        try:
+            plugin = _plugin(node, values)
+            if plugin is not None:
+                _, given = split_prefixed(values, plugin.prefix)
+                plugin.parameters(given, source=f"{source}: {node}")
+        except PluginError as exc:
+            raise scenario_files.ScenarioError(str(exc)) from None
 
 
 def run_parameters(
