@@ -6,7 +6,7 @@ STAMPS := .stamps
 ROS_SYSTEM := $(wildcard /opt/ros/jazzy/setup.bash)
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: all venv build demo test lint typecheck unit integration clean distclean model calibrate bench bench-perf bench-reliability
+.PHONY: all venv build demo demo-live test lint typecheck unit integration clean distclean model calibrate bench bench-perf bench-reliability
 
 all: build
 
@@ -43,6 +43,12 @@ log:
 
 demo: build
 	./env.sh python -m sinus_bringup.demo
+
+# The demo watched live: connect the Foxglove app to ws://localhost:8765 (LIVE_PORT=...)
+# and open src/sinus_bringup/config/foxglove/sinus_teleop_layout.json.
+LIVE_PORT ?= 8765
+demo-live: build
+	./env.sh python -m sinus_bringup.demo --live $(LIVE_PORT)
 
 # The shipped identified model (sinus_fdi_observer/config/model.yaml): healthy runs with
 # a torque dither (the multi-sine and the sinus-access manoeuvre, seed 0, train and

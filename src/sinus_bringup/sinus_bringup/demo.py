@@ -18,6 +18,7 @@ import yaml
 
 from sinus_bringup.analysis.reanalyze import error_line
 from sinus_bringup.record.bag_io import BagError
+from sinus_bringup.record.live import DEFAULT_PORT
 from sinus_bringup.reports.report import build_report
 from sinus_bringup.run.coordinator import run_scenario
 from sinus_bringup.run.options import RunOptions, add_layout_argument
@@ -55,12 +56,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
     parser.add_argument("--out", type=Path, default=None, help="run directory")
     add_layout_argument(parser)
+    parser.add_argument(
+        "--live",
+        metavar="PORT",
+        type=int,
+        nargs="?",
+        const=DEFAULT_PORT,
+        default=0,
+        help=f"serve the run live at ws://localhost:PORT (default {DEFAULT_PORT}) for the "
+        "Foxglove app",
+    )
     args = parser.parse_args(argv)
     workspace = Path(os.environ.get("SINUS_WS", "."))
     out = args.out or workspace / "bags" / time.strftime("demo_%Y%m%d_%H%M%S")
     opts = RunOptions(
-        scenario="normal", controller="flc", duration_s=args.duration, out=out, layout=args.layout
+        scenario="normal",
+        controller="flc",
+        duration_s=args.duration,
+        out=out,
+        layout=args.layout,
+        live_port=args.live,
     )
+    if args.live:
+        print(f"live view: ws://localhost:{args.live} (Foxglove: Open connection)", flush=True)
     try:
         summary = run_scenario(opts)
     except OrchestrationError as exc:

@@ -2,7 +2,7 @@
 
     ./env.sh python -m sinus_bringup.play BAG [--rate R] [--loop] [--topics T ...]
         [--exclude-topics T ...] [--start-offset S] [--remap OLD:=NEW ...] [--clock [HZ]]
-        [--wait-for-subscribers [T ...]]
+        [--wait-for-subscribers [T ...]] [--live [PORT]]
 
 (also the installed `play`, `ros2 run sinus_bringup play ...`). The recorded CDR goes out
 as it is, never deserialised, on publishers that offer each topic the QoS it was
@@ -35,6 +35,7 @@ import rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from sinus_bringup.record.bag_io import BagError
+from sinus_bringup.record.live import LiveError
 from sinus_bringup.record.play_plan import NS, PlayError, make_plan, parse_args, split_ros_args
 from sinus_bringup.record.player import FLUSH_TIMEOUT_S, STOP, Player, PlayStats, request_stop
 
@@ -73,7 +74,13 @@ def _play(args: argparse.Namespace, ros_args: list[str]) -> int:
     player: Player | None = None
     stats = PlayStats()
     try:
-        player = Player(plan)
+        try:
+            player = Player(plan)
+        except LiveError as exc:
+            print(f"play: --live: {exc}", file=sys.stderr)
+            return 2
+        if player.live is not None:
+            print(f"play: live view at {player.live.url}", flush=True)
         stats = player.play()
     finally:
         # As node_support.run: no signal may cut the wait for the acknowledgements.

@@ -130,6 +130,7 @@ class PlayPlan:
     clock_hz: float = 0.0  # 0: /clock only at the messages
     wait_for: list[str] = field(default_factory=list)  # published topics to wait for
     messages: list[RawMessage] = field(default_factory=list)
+    live_port: int = 0  # also serve what is played at ws://localhost:PORT (0: no)
 
 
 _GRAPH_QOS = {t.name: t.qos for t in contract.ALL_TOPICS}
@@ -208,6 +209,7 @@ def make_plan(args: argparse.Namespace) -> PlayPlan:
         clock_hz=float(args.clock or 0.0),
         wait_for=wait_for,
         messages=messages,
+        live_port=int(args.live or 0),
     )
 
 
@@ -273,5 +275,15 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
         default=None,
         help="start only once each topic T (as published, after --remap; none given: "
         "every played topic) has a subscriber: the nodes to feed are up and discovered",
+    )
+    parser.add_argument(
+        "--live",
+        metavar="PORT",
+        type=int,
+        nargs="?",
+        const=8765,  # record.live.DEFAULT_PORT
+        default=0,
+        help="also serve what is played at ws://localhost:PORT (default 8765) for the "
+        "Foxglove app, as a run started with --live does",
     )
     return parser.parse_args(list(argv))

@@ -20,6 +20,7 @@ from rclpy.qos import HistoryPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from sinus_bringup.record.bag_io import message_class
+from sinus_bringup.record.live import LiveView
 from sinus_bringup.record.play_plan import NS, PlayPlan
 from sinus_common import contract
 from sinus_common.conversions import time_msg
@@ -73,6 +74,14 @@ class Player(GraphNode):
         if plan.clock:
             self.publish_clock = self.counted_publisher(contract.CLOCK, Clock)
         self.last_clock_ns: int | None = None
+        # --live: what is published also goes to the live view, by its published name
+        self.live: LiveView | None = None
+        self.live_name = {t.name: t.out for t in plan.topics}
+        if plan.live_port:
+            self.live = LiveView(
+                plan.live_port,
+                topics=[contract.Topic(t.out, t.msgtype, contract.STREAM) for t in plan.topics],
+            )
         self.pass_start = time.monotonic()
         self.next_tick = self.pass_start
 
@@ -120,6 +129,8 @@ class Player(GraphNode):
                 return False
             self.clock_at(m.log_time_ns)
             self.publish_on[m.topic](m.data)  # the recorded CDR, as it is
+            if self.live is not None:
+                self.live.log(self.live_name[m.topic], m.log_time_ns, m.data)
             stats.messages += 1
             self.unacked[m.topic] += 1
             if self.unacked[m.topic] >= self.ack_every.get(
@@ -160,6 +171,11 @@ class Player(GraphNode):
             if STOP.wait(0.02):
                 return False
         return True
+
+    def destroy_node(self) -> None:
+        if self.live is not None:
+            self.live.close()
+        super().destroy_node()
 
     def play(self) -> PlayStats:
         stats = PlayStats()
