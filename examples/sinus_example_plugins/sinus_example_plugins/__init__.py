@@ -1,0 +1,1 @@
+"""Example plug-ins for the sinus workspace (see README "Write your own observer")."""
