@@ -1069,6 +1069,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--match-duration", type=float, default=3.0, help="simulated s of the graph match run"
     )
     parser.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
+    parser.add_argument(
+        "--live-view",
+        type=int,
+        nargs="?",
+        const=3,
+        default=0,
+        metavar="N",
+        help="also lock-step with the live view off and on, N runs each (default 3; "
+        "bench.live_cost)",
+    )
 
 
 def _say(text: str) -> None:
@@ -1195,6 +1205,17 @@ def benchmark_perf(args: argparse.Namespace) -> int:
 
     try:
         _measure_graph(args, report)
+        if args.live_view:
+            from sinus_bringup.bench import live_cost
+
+            report["live_view"] = live_cost.measure_live_view(
+                out / "runs" / "live_view",
+                args.lockstep_duration,
+                controller=args.controller,
+                observer=args.observer,
+                repeats=args.live_view,
+                say=_say,
+            )
         _measure_cores(args, report)
     except OrchestrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -1211,7 +1232,12 @@ def benchmark_perf(args: argparse.Namespace) -> int:
         for name, target in FIGURES.items()
     ]
     (out / "perf.json").write_text(json.dumps(report, indent=2) + "\n")
-    (out / "perf.md").write_text(markdown(report))
+    text = markdown(report)
+    if "live_view" in report:
+        from sinus_bringup.bench.live_cost import markdown_lines
+
+        text += "\n".join(markdown_lines(report["live_view"])) + "\n"
+    (out / "perf.md").write_text(text)
     print((out / "perf.md").read_text())
     print(f"[perf] wrote {out / 'perf.json'} and {out / 'perf.md'}", flush=True)
     return 0
