@@ -173,3 +173,28 @@ def test_the_shipped_layout_finds_its_topics_and_fields_in_the_live_view(
         assert client.received.schemas[topic] == (msgtypes[topic], "ros2msg"), topic
         if field:
             assert f"[] {field}\n" in schema_text(msgtypes[topic]), (topic, field)
+
+
+def test_play_serves_what_it_plays(live_run: dict[str, Any]) -> None:
+    """`play --live PORT`: the recorded run again, to a client as to the graph."""
+    bag = live_run["out"] / "bag"
+    port = free_port()
+    command = [sys.executable, "-m", "sinus_bringup.play", str(bag)]
+    command += ["--topics", *WATCHED, "--live", str(port)]
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ)
+    )
+    try:
+        client = connect_when_served(port, WATCHED, read=True)
+        stdout, stderr = process.communicate(timeout=300)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    client.close()
+    assert process.returncode == 0, stdout + stderr
+    recorded = {t: [m.data for m in read_raw_messages(bag) if m.topic == t] for t in WATCHED}
+    for topic in WATCHED:
+        got = [cdr for _, cdr in client.received.by_topic[topic]]
+        # the player starts at once: a client may miss the first few, never one after
+        assert got and got == recorded[topic][len(recorded[topic]) - len(got) :], topic

@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from sinus_common import contract
 from sinus_common.testing_plugins import install_fake_plugins
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sinus_example_plugins"
+DIST = "sinus-example-plugins"
 OBSERVER, LAW = "luenberger", "pd_gravity"
 SEED, DURATION_S = 3, 2.0
 PLUGIN_PARAMS = {"diagnosis": {"luenberger.bandwidth_hz": 6.0}, "controller": {}}
@@ -35,16 +37,23 @@ _TYPES = get_typestore(Stores.ROS2_JAZZY)
 
 
 @pytest.fixture(scope="module")
-def example_installed(tmp_path_factory: pytest.TempPathFactory) -> None:
+def example_installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """pip-install the example (a copy: setuptools builds in the source tree) into the
-    venv the tests and the nodes run in, without the network or build isolation."""
+    venv the tests and the nodes run in, without the network or build isolation; and
+    uninstall it afterwards unless it was installed before (an installed plug-in is in
+    every benchmark's default rows)."""
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check"]
+    was_there = subprocess.run([*pip, "show", "-q", DIST], capture_output=True).returncode == 0
     source = tmp_path_factory.mktemp("example") / EXAMPLE.name
     shutil.copytree(EXAMPLE, source)
-    command = [sys.executable, "-m", "pip", "install", "--disable-pip-version-check", "-q"]
-    command += ["--no-deps", "--no-build-isolation", "--no-index", str(source)]
-    result = subprocess.run(command, capture_output=True, text=True, check=False)
+    command = [*pip, "install", "-q", "--no-deps", "--no-build-isolation", "--no-index"]
+    result = subprocess.run([*command, str(source)], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     importlib.invalidate_caches()
+    yield
+    if not was_there:
+        subprocess.run([*pip, "uninstall", "-y", "-q", DIST], capture_output=True)
+        importlib.invalidate_caches()
 
 
 @pytest.fixture(scope="module")

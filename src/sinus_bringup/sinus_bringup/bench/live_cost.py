@@ -119,16 +119,19 @@ def measure_live_view(
     say: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Lock-step steps/s with the live view off and on (module docstring)."""
+    from sinus_bringup.run.processes import OrchestrationError
+
     runs: list[dict[str, Any]] = []
     load_before = perf_load()
     for i in range(repeats):
         for live in (False, True):
             say(f"lock-step, live view {'on' if live else 'off'}, run {i + 1}/{repeats}")
-            runs.append(
-                _one_run(
-                    out / f"{'on' if live else 'off'}_{i}", duration_s, controller, observer, live
-                )
-            )
+            try:
+                where = out / f"{'on' if live else 'off'}_{i}"
+                runs.append(_one_run(where, duration_s, controller, observer, live))
+            except OrchestrationError as exc:  # a run that did not stop cleanly: say so, go on
+                say(f"run failed: {exc}")
+                runs.append({"live": live, "steps_per_s": None, "lost": None, "error": str(exc)})
 
     def median(live: bool) -> float | None:
         rates = [r["steps_per_s"] for r in runs if r["live"] is live and r["steps_per_s"]]
@@ -143,9 +146,12 @@ def measure_live_view(
         "steps_per_s_off": off,
         "steps_per_s_on": on,
         "on_over_off": on / off if on and off else None,
-        "lost": sum(r["lost"] for r in runs),
+        "lost": sum(r["lost"] for r in runs if r["lost"] is not None),
+        "failed_runs": sum("error" in r for r in runs),
         "client_got_every_message": all(
-            r["client_received"] == r["bag_messages_of_those_topics"] for r in runs if r["live"]
+            r["client_received"] == r["bag_messages_of_those_topics"]
+            for r in runs
+            if r["live"] and "error" not in r
         ),
         "runs": runs,
         "load_1min_before": load_before,
@@ -181,6 +187,7 @@ def markdown_lines(section: dict[str, Any]) -> list[str]:
         + ", ".join(fmt(r["steps_per_s"]) for r in section["runs"] if r["live"])
         + " |",
         "",
-        f"on / off: {fmt(section['on_over_off'])}; lost: {section['lost']}; the client got "
-        f"every message of its topics: {section['client_got_every_message']}.",
+        f"on / off: {fmt(section['on_over_off'])}; lost: {section['lost']}; runs that did not "
+        f"stop cleanly: {section['failed_runs']}; the client got every message of its "
+        f"topics: {section['client_got_every_message']}.",
     ]
