@@ -42,6 +42,7 @@ class RunOptions:
     # Real time: the loop's processes run SCHED_FIFO at this priority (the master's one
     # above, the recorder's ten below: run.launch.process_priority); 0: normal scheduling.
     rt_priority: int = 40
+    live_port: int = 0  # serve the recorded topics at ws://localhost:PORT (0: no live view)
 
     @property
     def lockstep(self) -> bool:
@@ -49,8 +50,11 @@ class RunOptions:
 
     @property
     def observer_based(self) -> bool:
-        """The controller reads the diagnosis node's estimates (oflc, adaptive)."""
-        return self.controller in ("oflc", "adaptive")
+        """The controller reads the diagnosis node's estimates (oflc, adaptive, a plug-in
+        law that says so)."""
+        from sinus_ftc_controller.plugins import uses_estimates
+
+        return uses_estimates(self.controller)
 
 
 RT_PRIORITY_MAX = 98  # SCHED_FIFO is 1-99; the kernel's own threads keep 99
