@@ -5,8 +5,11 @@ Sample i (and healthy sample i) draws every value it needs from its own generato
 fixed order, each mapped to its axis by quantile; so a run depends on the file, the
 campaign seed and its sample number only, and gridding an axis changes no other draw.
 Each sample runs once for every combination of the gridded axes (`Campaign.grid`, in
-that order); the fault axes of the grid set the first fault of a sample, combinations a
-kind cannot take (an incipient stuck fault) are left out. Healthy samples are crossed
+that order), all with the sample's draws (paired: the same onset, magnitude quantile,
+controller... for every kind), or, with `paired: false`, each combination c with its
+own, from ``default_rng([campaign seed, stream, i, c])`` (a broad campaign's coverage).
+The fault axes of the grid set the first fault of a sample; combinations a kind cannot
+take (an incipient stuck fault) are left out. Healthy samples are crossed
 with the run axes of the grid only.
 
 Magnitudes are relative to what the joint sees in normal operation (`REFERENCE`): its
@@ -201,7 +204,9 @@ def build(campaign: Campaign, reference: JointReference | None = None) -> list[R
     ):
         for i in range(count):
             u = np.random.default_rng([campaign.seed, stream, i]).random(_U)
-            for combo in grid:
+            for c, combo in enumerate(grid):
+                if not campaign.paired:
+                    u = np.random.default_rng([campaign.seed, stream, i, c]).random(_U)
                 plan = _one(campaign, ref, scenarios, i, stream == HEALTHY, u, combo, len(plans))
                 if plan is not None:
                     plans.append(plan)

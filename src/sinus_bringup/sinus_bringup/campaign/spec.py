@@ -10,6 +10,7 @@ A campaign file is YAML (the shipped ones are in the repository's `campaigns/`):
     trajectory: sinus_access       # the master's manoeuvre
     rate_hz: 500.0                 # control rate [Hz]
     grid: [controller, kind]       # axes crossed for every sample; the others are sampled
+    paired: true                   # the grid's combinations of a sample share its draws
     controller: [flc, adaptive]    # choices (sampled uniformly, or gridded)
     observer: [ts_rflo]
     seed_range: {low: 0, high: 999}   # run seeds: a range sampled, or `run_seed: [0, 1]`
@@ -52,7 +53,7 @@ from sinus_common.joints import JOINT_NAMES
 from sinus_common.yaml_errors import describe
 from sinus_fdi_observer.observers import OBSERVERS
 from sinus_ftc_controller.controller_core import CONTROLLERS
-from sinus_robot_sim.faults import KINDS, STUCK_AT_READING
+from sinus_robot_sim.faults import KINDS, STUCK_AT_READING, FaultSpec
 
 TRAJECTORIES = ("sinus_access", "multisine", "steps", "hold")
 #: Profiles a campaign samples: the injector's two, and intermittent (on/off windows).
@@ -123,15 +124,20 @@ class Campaign:
     faults: FaultSampler | None
     scenarios: tuple[str, ...] | None
     description: str = ""
+    paired: bool = True
 
     def grid_values(self, axis: str) -> tuple[Any, ...]:
-        """The values a gridded axis takes (a list in the file)."""
-        if axis in RUN_AXES:
-            value = self.scenarios if axis == "scenario" else getattr(self, axis)
-        else:
-            value = getattr(self.faults, axis)
-        assert isinstance(value, tuple)
+        """The values a gridded axis takes (a list in the file: `_Reader.grid` checks)."""
+        value = self.axis_value(axis)
+        if not isinstance(value, tuple):
+            raise TypeError(f"{axis} is not a list of values")
         return value
+
+    def axis_value(self, axis: str) -> Any:
+        """What the file gives for an axis: a list, a range or a number."""
+        if axis in RUN_AXES:
+            return self.scenarios if axis == "scenario" else getattr(self, axis)
+        return getattr(self.faults, axis)
 
 
 _TOP = {
@@ -144,6 +150,7 @@ _TOP = {
     "trajectory",
     "rate_hz",
     "grid",
+    "paired",
     "controller",
     "observer",
     "run_seed",
@@ -338,9 +345,12 @@ class _Reader:
             description=str(d.get("description", "")),
         )
         grid = self.grid(d.get("grid", []), campaign)
+        paired = d.get("paired", True)
+        if not isinstance(paired, bool):
+            raise self.fail("paired", f"must be true or false, got {paired!r}")
         if samples + healthy == 0:
             raise self.fail("samples", "samples and healthy are both 0: no runs")
-        return Campaign(**{**campaign.__dict__, "grid": grid})
+        return Campaign(**{**campaign.__dict__, "grid": grid, "paired": paired})
 
     def grid(self, raw: Any, c: Campaign) -> tuple[str, ...]:
         if not isinstance(raw, list):
@@ -356,7 +366,7 @@ class _Reader:
                 raise self.fail(where, "scenario is an axis only with scenarios:")
             if axis in FAULT_AXES and c.faults is None:
                 raise self.fail(where, f"{axis} is an axis only with faults:")
-            if not isinstance(c.grid_values(axis), tuple):
+            if not isinstance(c.axis_value(axis), tuple):
                 raise self.fail(where, f"{axis} must be a list of values to be gridded")
         return tuple(raw)
 
@@ -373,6 +383,23 @@ class _Reader:
                 raise self.fail(f"parameters.{node}", "must be a mapping {parameter: value}")
             out[node] = dict(values)
         return out
+
+    def magnitude_bounds(self, kind: str, axis: Axis, where: str) -> None:
+        """Every value the axis can take, as the injector checks it. The kinds whose
+        magnitude is bounded (a loss in [0, 1], a scale error > -1, a standard deviation
+        >= 0) are relative to 1 or bounded by their sign only, so the relative extremes
+        decide."""
+        values = list(_values(axis))
+        if isinstance(axis, Range) and axis.sign != "positive":
+            values += [-v for v in values]
+            if axis.sign == "negative":
+                values = values[len(values) // 2 :]
+        for v in values:
+            try:
+                FaultSpec(index=0, kind=kind, joint=JOINT_NAMES[0], onset_s=0.0, magnitude=v)
+            except ValueError as exc:
+                problem = str(exc).split("magnitude: ", 1)[-1]
+                raise self.fail(where, f"{v} is refused: {problem}") from exc
 
     def faults(self, raw: Any, duration: float) -> FaultSampler:
         if not isinstance(raw, Mapping):
@@ -413,6 +440,7 @@ class _Reader:
             if k in STUCK_AT_READING:
                 raise self.fail(where, f"{k} takes no magnitude (the reading freezes)")
             magnitude[k] = self.axis(v, where, positive=False)
+            self.magnitude_bounds(k, magnitude[k], where)
         from sinus_bringup.campaign.plan import REFERENCE  # the units, one home
 
         for k in kind:
