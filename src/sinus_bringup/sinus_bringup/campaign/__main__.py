@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -45,9 +46,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
+    # SIGTERM (a batch system, CI, `kill`) takes Ctrl-C's path: the cluster is closed,
+    # the table written from the journal, and a rerun resumes.
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         if a.command == "run":
             if a.workers < 1 or a.domains < 1:
