@@ -378,3 +378,22 @@ def test_report_writes_every_figure_and_the_index(tmp_path: Path) -> None:
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
         assert f"{name}.png" in text
     assert "Smallest relative magnitude" in text
+
+
+def test_the_command_says_a_bad_file_in_one_line_and_exits_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sinus_bringup.campaign.__main__ import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(BASE.replace("joint: all", "joint: [elbow]"))
+    assert main(["plan", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("campaign: error: ") and "faults.joint[0]: 'elbow'" in err
+    assert "\n" not in err
+    good = tmp_path / "good.yaml"
+    good.write_text(BASE)
+    assert main(["plan", str(good)]) == 0
+    assert "22 runs:" in capsys.readouterr().out
+    assert main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()  # nothing started, nothing written
