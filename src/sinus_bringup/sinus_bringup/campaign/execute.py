@@ -134,7 +134,7 @@ def check_parameters(plan: RunPlan) -> None:
 def run_batch(plan_dict: Mapping[str, Any]) -> list[dict[str, Any]]:
     """The rows of one run on the batch engine (a Dask task: plain values in and out)."""
     plan = RunPlan.from_dict(plan_dict)
-    start = time.monotonic()
+    start, cpu_start = time.monotonic(), time.process_time()
     try:
         from sinus_bringup.engine.batch import run
 
@@ -155,7 +155,14 @@ def run_batch(plan_dict: Mapping[str, Any]) -> list[dict[str, Any]]:
         error = None
     except Exception as exc:  # a run that raises is a row, not the campaign's end
         summary, error = None, _error_text(exc)
-    return rows(plan, summary, error, time.monotonic() - start, engine="batch")
+    return rows(
+        plan,
+        summary,
+        error,
+        time.monotonic() - start,
+        engine="batch",
+        cpu_s=time.process_time() - cpu_start,
+    )
 
 
 def run_ros(plan_dict: Mapping[str, Any], workdir: str) -> list[dict[str, Any]]:
@@ -223,6 +230,7 @@ def rows(
     wall_s: float,
     *,
     engine: str,
+    cpu_s: float | None = None,
 ) -> list[dict[str, Any]]:
     """One row per fault of the run (one row for a run without faults), in the fields of
     `table.COLUMNS`; the scores are `fdi_score.score`'s, read from the summary."""
@@ -243,6 +251,7 @@ def rows(
         "parameters": json.dumps(plan.parameters, sort_keys=True),
         "error": error,
         "wall_time_s": float(wall_s),
+        "cpu_time_s": None if cpu_s is None else float(cpu_s),
     }
     if summary is not None:
         tip = summary["tip_error_mm"]

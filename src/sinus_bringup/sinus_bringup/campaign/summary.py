@@ -81,9 +81,11 @@ def lines(rows: Sequence[Row]) -> list[str]:
     errors = [r for r in runs.values() if r["error"] is not None]
     name = rows[0]["campaign"] if rows else "?"
     wall = sum(r["wall_time_s"] for r in runs.values())
+    cpu = [r["cpu_time_s"] for r in runs.values() if r.get("cpu_time_s") is not None]
+    cpu_text = f" ({sum(cpu):.0f} s of CPU over {len(cpu)} runs)" if cpu else ""
     out = [
         f"campaign {name}: {len(runs)} runs, {len(fault_rows(rows))} scored faults, "
-        f"{len(errors)} runs failed; {wall:.0f} s of run time on the workers",
+        f"{len(errors)} runs failed; {wall:.0f} s of run time on the workers{cpu_text}",
     ]
     n_healthy, fa = healthy_false_alarm_rate(rows)
     if n_healthy:

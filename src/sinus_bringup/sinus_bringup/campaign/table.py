@@ -9,8 +9,8 @@ A campaign directory holds:
 - `results.parquet`: the table, rows sorted by (run_id, fault), written from the
   journal whenever the campaign stops. Readable with pyarrow, pandas and polars.
 
-`wall_time_s` is a measurement, not a result: two executions of one campaign agree on
-every other column (`RESULT_COLUMNS`).
+`wall_time_s` and `cpu_time_s` are measurements, not results: two executions of one
+campaign agree on every other column (`RESULT_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -65,9 +65,12 @@ COLUMNS: dict[str, tuple[pa.DataType, str]] = {
     "parameters": (pa.string(), "the campaign's node-parameter overrides (JSON)"),
     "error": (pa.string(), "what the run raised (null: it ran)"),
     "wall_time_s": (pa.float64(), "wall time of the run on its worker [s]"),
+    "cpu_time_s": (pa.float64(), "CPU time of the worker process for the run [s] (batch)"),
 }
 SCHEMA = pa.schema([(name, t) for name, (t, _) in COLUMNS.items()])
-RESULT_COLUMNS = tuple(name for name in COLUMNS if name != "wall_time_s")
+#: What the machine measured, not what the run computed.
+MEASURED_COLUMNS = ("wall_time_s", "cpu_time_s")
+RESULT_COLUMNS = tuple(name for name in COLUMNS if name not in MEASURED_COLUMNS)
 
 JOURNAL = "journal.jsonl"
 RESULTS = "results.parquet"
