@@ -89,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     except (spec.CampaignError, runner.CampaignDirError, FileNotFoundError) as exc:
         print(f"campaign: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a scheduler that cannot be reached, a directory not writable
+        print(f"campaign: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(
             "interrupted; finished runs are in the journal (run again to resume)", file=sys.stderr
