@@ -138,7 +138,7 @@ def figure_delays(path: Path, rows: Sequence[Row]) -> None:
         ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
         ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, fontsize=7, ha="right")
     ax.set_yscale("log")
-    ax.set_ylabel("detection delay [ms] (box: quartiles, whiskers: 5-95 %)")
+    ax.set_ylabel("detection delay [ms]\n(box: quartiles, whiskers: 5-95 %; 0 drawn at 0.5)")
     ax.set_title("Detection delay per fault kind (label: detected / faults)")
     ax.grid(axis="y", alpha=0.3)
     _save(plt, fig, path)
