@@ -247,7 +247,8 @@ def test_a_run_through_the_graph_gives_the_batch_engine_s_rows(tmp_path: Path) -
     path = tmp_path / "spot.yaml"
     path.write_text(
         "name: spot\nseed: 5\nsamples: 1\nduration_s: 1.5\ncontroller: [flc]\n"
-        "observer: [ts_rflo]\nrun_seed: [3]\nfaults:\n  kind: [actuator_bias]\n"
+        "observer: [ts_rflo]\nrun_seed: [3]\nthreshold_scale: [1.4]\nfaults:\n"
+        "  kind: [actuator_bias]\n"
         "  joint: [deflection]\n  onset_s: 0.6\n  magnitude: {actuator_bias: 0.3}\n"
     )
     graph = runner.run_campaign(path, tmp_path / "ros", engine="ros", domains=1, stream=None)

@@ -197,6 +197,7 @@ def test_scenarios_give_the_catalogue_s_faults() -> None:
         (("high: 2.0}", "high: 0.1}"), r"threshold_scale\.high: must be >= low"),
         (("seed: 3", "seed: 3\nparameters: {planner: {}}"), r"parameters\.planner: unknown node"),
         (("duration_s: 5.0", "duration_s: [5"), r"c\.yaml: <yaml>: not valid YAML: line"),
+        (("faults:\n", "scenarios: [normal]\nfaults:\n"), r"c\.yaml: faults: give exactly one"),
     ],
 )
 def test_a_bad_file_is_one_line_naming_the_field(edit: tuple[str, str], message: str) -> None:
@@ -397,3 +398,17 @@ def test_the_command_says_a_bad_file_in_one_line_and_exits_2(
     assert "22 runs:" in capsys.readouterr().out
     assert main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
     assert not (tmp_path / "out").exists()  # nothing started, nothing written
+
+
+def test_the_graph_gets_the_same_overrides_under_its_node_names() -> None:
+    text = BASE.replace("seed: 3", "seed: 3\nparameters: {control: {kp: [1, 2, 3, 4]}}")
+    p = next(p for p in plan.build(parsed(text), REF) if p.threshold_scale != 1.0)
+    graph = execute.graph_overrides(p)
+    assert graph["controller"] == {"kp": [1, 2, 3, 4]} and "control" not in graph
+    assert graph["diagnosis"]["settings_file"] == execute.scaled_settings(p.threshold_scale)
+    assert execute.diagnosis_overrides(p) == graph["diagnosis"]
+
+
+def test_healthy_samples_belong_to_a_fault_sampler() -> None:
+    with pytest.raises(spec.CampaignError, match=r"c\.yaml: healthy: only with faults"):
+        parsed("name: s\nseed: 0\nduration_s: 2\nhealthy: 2\nscenarios: [normal]\n")

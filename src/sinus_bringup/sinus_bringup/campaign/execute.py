@@ -131,6 +131,25 @@ def check_parameters(plan: RunPlan) -> None:
     )
 
 
+#: The engine's names of the nodes (`engine.nodes`) -> the graph's (`run.parameters`).
+GRAPH_NODE = {
+    "plant": "plant",
+    "diagnosis": "diagnosis",
+    "control": "controller",
+    "master": "master",
+}
+
+
+def graph_overrides(plan: RunPlan) -> dict[str, dict[str, Any]]:
+    """The run's node-parameter overrides as the scenario command's `--params` file takes
+    them (the graph names the control node `controller`)."""
+    overrides = {GRAPH_NODE[k]: dict(v) for k, v in plan.parameters.items() if v}
+    diagnosis = diagnosis_overrides(plan)
+    if diagnosis:
+        overrides["diagnosis"] = diagnosis
+    return overrides
+
+
 def run_batch(plan_dict: Mapping[str, Any]) -> list[dict[str, Any]]:
     """The rows of one run on the batch engine (a Dask task: plain values in and out)."""
     plan = RunPlan.from_dict(plan_dict)
@@ -178,10 +197,8 @@ def run_ros(plan_dict: Mapping[str, Any], workdir: str) -> list[dict[str, Any]]:
         run_dir.mkdir(parents=True, exist_ok=True)
         scenario = run_dir / "scenario.yaml"
         scenario.write_text(yaml.safe_dump(scenario_mapping(plan), sort_keys=False))
-        overrides = {k: dict(v) for k, v in plan.parameters.items() if v}
-        overrides["diagnosis"] = diagnosis_overrides(plan)
         params = run_dir / "params.yaml"
-        params.write_text(yaml.safe_dump({k: v for k, v in overrides.items() if v}))
+        params.write_text(yaml.safe_dump(graph_overrides(plan)))
         out = run_dir / "graph"
         cmd = [
             sys.executable,

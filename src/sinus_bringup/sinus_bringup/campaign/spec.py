@@ -305,6 +305,8 @@ class _Reader:
             faults = self.faults(d["faults"], duration)
         samples = self.integer(d.get("samples", 1), "samples", 0)
         healthy = self.integer(d.get("healthy", 0), "healthy", 0)
+        if healthy and scenarios is not None:
+            raise self.fail("healthy", "only with faults: (list the normal scenario instead)")
         if "run_seed" in d and "seed_range" in d:
             raise self.fail("seed_range", "give run_seed (a list) or seed_range, not both")
         run_seed: tuple[int, ...] | Range
