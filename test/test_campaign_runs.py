@@ -258,10 +258,16 @@ def test_a_run_through_the_graph_gives_the_batch_engine_s_rows(tmp_path: Path) -
     batch_rows = table.read_results(tmp_path / "batch").to_pylist()
     assert [r["engine"] for r in ros_rows] == ["ros"]
     assert len(ros_rows) == len(batch_rows) == 1
+    # The NRMSE is a mean over arrays the two summaries gather differently (from the bag
+    # by stamp, from the engine's arrays): the same numbers, summed in another order, so
+    # the last bit may differ (seen: 1 ulp). Every other column is equal exactly.
     differ = {
         c: (ros_rows[0][c], batch_rows[0][c])
         for c in table.RESULT_COLUMNS
-        if c != "engine" and ros_rows[0][c] != batch_rows[0][c]
+        if c not in ("engine", "estimate_nrmse") and ros_rows[0][c] != batch_rows[0][c]
     }
     assert differ == {}, f"graph vs batch: {differ}"
+    assert ros_rows[0]["estimate_nrmse"] == pytest.approx(
+        batch_rows[0]["estimate_nrmse"], rel=1e-12
+    )
     assert (tmp_path / "ros" / "ros" / "run000000" / "graph" / "bag").is_dir()
