@@ -4,12 +4,14 @@ expects of the graph in each layout (in-process inputs have no DDS subscription)
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import Any
 
 import pytest
 
 from sinus_bringup.run.graph import EXPECTED_GRAPH, LAYOUTS, expected_graph, in_process_readers
 from sinus_bringup.run.launch import process_priority
-from sinus_bringup.run.options import add_rt_priority_argument
+from sinus_bringup.run.options import RunOptions, add_rt_priority_argument
 from sinus_common import contract
 
 
@@ -26,11 +28,21 @@ def test_real_time_priorities_by_process() -> None:
 def test_rt_priority_argument_refuses_what_is_not_a_priority() -> None:
     parser = argparse.ArgumentParser()
     add_rt_priority_argument(parser)
-    assert parser.parse_args([]).rt_priority == 40
+    assert parser.parse_args([]).rt_priority is None
     assert parser.parse_args(["--rt-priority", "0"]).rt_priority == 0
     for bad in ("-1", "98", "high"):
         with pytest.raises(SystemExit):
             parser.parse_args(["--rt-priority", bad])
+
+
+def test_real_time_scheduling_is_the_default_only_where_the_loop_fits_one_core() -> None:
+    def opts(**kw: Any) -> RunOptions:
+        return RunOptions(scenario="normal", controller="flc", duration_s=1.0, out=Path("x"), **kw)
+
+    assert opts(mode="realtime", layout="loop").effective_rt_priority == 40
+    assert opts(mode="realtime", layout="per-node").effective_rt_priority == 0
+    assert opts(mode="realtime", layout="per-node", rt_priority=30).effective_rt_priority == 30
+    assert opts(mode="lockstep", layout="loop", rt_priority=30).effective_rt_priority == 0
 
 
 def test_the_expected_graph_leaves_out_what_is_read_in_process() -> None:

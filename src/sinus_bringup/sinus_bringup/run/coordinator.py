@@ -68,9 +68,7 @@ class Run:
         self.steps = round(self.duration_s * opts.rate_hz)
         # The parameters of every node; --params checked before anything is created.
         self.params = run_parameters(opts, self.scenario, self.duration_s, self.dir)
-        self.launcher = Launcher(
-            self.dir / "logs", opts.layout, 0 if opts.lockstep else opts.rt_priority
-        )
+        self.launcher = Launcher(self.dir / "logs", opts.layout, opts.effective_rt_priority)
         self.interventions = Interventions(opts, self.launcher, self.dir, self.say, self.run_time_s)
         self.graph_snapshot: dict[str, dict[str, list[str]]] = {}
         self.namespaces: dict[str, str] = {}  # node -> its network namespace

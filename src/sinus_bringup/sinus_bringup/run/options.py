@@ -40,13 +40,23 @@ class RunOptions:
     injections: tuple[tuple[str, str, float, float | None], ...] = ()
     layout: str = "per-node"  # run.graph.LAYOUTS: which nodes share a process
     # Real time: the loop's processes run SCHED_FIFO at this priority (the master's one
-    # above, the recorder's ten below: run.launch.process_priority); 0: normal scheduling.
-    rt_priority: int = 40
+    # above, the recorder's ten below: run.launch.process_priority); 0: normal
+    # scheduling; None: DEFAULT_RT_PRIORITY in the layouts of RT_LAYOUTS, else 0.
+    rt_priority: int | None = None
     live_port: int = 0  # serve the recorded topics at ws://localhost:PORT (0: no live view)
 
     @property
     def lockstep(self) -> bool:
         return self.mode == "lockstep"
+
+    @property
+    def effective_rt_priority(self) -> int:
+        """The SCHED_FIFO priority the loop's processes ask for (0: normal scheduling)."""
+        if self.lockstep:
+            return 0
+        if self.rt_priority is not None:
+            return self.rt_priority
+        return DEFAULT_RT_PRIORITY if self.layout in RT_LAYOUTS else 0
 
     @property
     def observer_based(self) -> bool:
@@ -58,6 +68,11 @@ class RunOptions:
 
 
 RT_PRIORITY_MAX = 98  # SCHED_FIFO is 1-99; the kernel's own threads keep 99
+DEFAULT_RT_PRIORITY = 40
+# Where real-time scheduling is the default: the layouts whose loop fits one core. Per
+# node or composed, the graph needs about two cores at 500 Hz; at a real-time priority
+# it then starved the recorder (benchmark perf, per-node: 40,341 messages lost).
+RT_LAYOUTS = ("loop",)
 
 
 def rt_priority(text: str) -> int:
@@ -76,12 +91,13 @@ def add_rt_priority_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rt-priority",
         type=rt_priority,
-        default=RunOptions.rt_priority,
+        default=None,
         metavar="N",
         help="real time: run the loop's processes SCHED_FIFO at priority N (the master "
         "N+1, the recorder N-10), as a control loop's thread is; 0: normal scheduling. "
         "Needs CAP_SYS_NICE (root or an rtprio limit); without it the nodes say so and "
-        f"run normally (default {RunOptions.rt_priority})",
+        f"run normally (default {DEFAULT_RT_PRIORITY} in --layout "
+        f"{', '.join(RT_LAYOUTS)}, where the loop fits one core; 0 otherwise)",
     )
 
 
