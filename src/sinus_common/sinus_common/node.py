@@ -438,7 +438,7 @@ def load_compiled_kernels(prefix: str = "sinus_") -> int:
                 codegen = obj.targetctx.codegen()
                 for key in index:
                     sig = key[0]
-                    if obj._cache._index_key(sig, codegen) == key:
+                    if obj._cache._index_key(sig, codegen) == key and _plain(sig):
                         obj.compile(sig)
                         loaded += 1
             except Exception:
@@ -460,6 +460,18 @@ def drop_rt_priority() -> None:
     for tid in tids:
         with contextlib.suppress(OSError):
             os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+
+
+def _plain(sig: Any) -> bool:
+    """A signature a node's own calls have: arrays C-contiguous and writable. numba runs
+    a call on any loaded variant it can convert the arguments to (a C array on an
+    any-layout one), whose arithmetic may differ in the last bit; loading only these
+    keeps a node's results those of a fresh process."""
+    for arg in sig:
+        layout = getattr(arg, "layout", None)
+        if layout is not None and (layout != "C" or not getattr(arg, "mutable", True)):
+            return False
+    return True
 
 
 _STOP = threading.Event()

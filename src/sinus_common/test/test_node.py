@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import inspect
 import os
+import subprocess
+import sys
 from typing import Any
 
 import pytest
@@ -18,7 +20,6 @@ from sinus_common.node import (
     RT_PRIORITY_ENV,
     GraphNode,
     link_local,
-    load_compiled_kernels,
     take_rt_priority,
 )
 
@@ -192,9 +193,19 @@ def test_real_time_priority_is_asked_for_only_when_set(monkeypatch: pytest.Monke
 
 def test_compiled_kernels_are_loaded_before_the_first_call() -> None:
     """The build compiles the kernels into the cache (make build); a process loads them
-    all at once instead of at each one's first call inside the loop."""
-    import sinus_fdi_observer.kernels as kernels
-
-    loaded = load_compiled_kernels()
-    assert loaded > 0
-    assert kernels.observer_step.signatures  # loaded without being called
+    all at once instead of at each one's first call inside the loop. In a process of its
+    own: the variants loaded would otherwise serve this test process's later calls."""
+    script = (
+        "import sinus_fdi_observer.kernels as k\n"
+        "from sinus_common.node import load_compiled_kernels\n"
+        "n = load_compiled_kernels()\n"
+        "sigs = k.observer_step.signatures\n"
+        "assert n > 0 and sigs, (n, sigs)\n"
+        "assert all(getattr(a, 'layout', 'C') == 'C' for s in sigs for a in s), sigs\n"
+        "print(n)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.strip()) > 0
