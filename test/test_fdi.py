@@ -130,12 +130,21 @@ def test_the_graph_computes_what_the_core_computes(
         for _topic, _t, msg in read_messages(bag, topics=["/fdi/state_estimate"])
     }
     assert len(steps) == len(residuals) == len(estimates)
+
+    # The same core, to the last bits: numba runs a call on whichever compiled variant of
+    # a kernel its process has loaded that the arguments convert to (readonly or writable
+    # arrays), and this test's process has loaded others' (earlier tests) than the node
+    # had; those variants may round the last bit differently (CI: 1 ulp, 4e-16 relative).
+    # The decisions below are compared exactly.
+    def same(mine: np.ndarray, theirs: np.ndarray) -> None:
+        np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-18)
+
     for s in steps:
         position, sensor, torque = residuals[s.t_ns]
-        np.testing.assert_array_equal(s.residual_position, position)
-        np.testing.assert_array_equal(s.residual_sensor, sensor)
-        np.testing.assert_array_equal(s.residual_torque, torque)
-        np.testing.assert_array_equal(s.actuator_fault, estimates[s.t_ns])
+        same(s.residual_position, position)
+        same(s.residual_sensor, sensor)
+        same(s.residual_torque, torque)
+        same(s.actuator_fault, estimates[s.t_ns])
     replayed = events_from_steps(steps)
     assert rec.diagnostics is not None
     for mine, theirs in zip(replayed, rec.diagnostics, strict=True):
