@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -9,15 +11,9 @@ import numpy as np
 import pytest
 from scenario_runs import SEED, run_fixture, run_scenario
 
-from sinus_bringup.analysis.fdi_score import events_from_steps, load_recording
 from sinus_bringup.analysis.rundir import header_stamp as stamp
 from sinus_bringup.record.bag_io import read_messages
 from sinus_common.joints import JOINT_NAMES
-from sinus_fdi_observer.model import default_model_path, load_model
-from sinus_fdi_observer.pipeline import build_core, replay
-from sinus_fdi_observer.settings import default_settings_path
-from sinus_robot_sim.dynamics import load_plant_params
-from sinus_robot_sim.slave import default_plant_file
 
 OBSERVER = "ts_rflo"
 
@@ -109,48 +105,21 @@ def test_diagnostics_has_one_status_per_joint_steadily_and_on_change(
 def test_the_graph_computes_what_the_core_computes(
     fault_run: tuple[Path, dict[str, Any]],
 ) -> None:
+    """The bag's /fdi streams and diagnoses are the core's on the bag's inputs, to the
+    last bit. The replay runs in a fresh process, as the node did: numba runs a call on
+    whichever compiled variant of a kernel its process has loaded that the arguments
+    convert to (readonly or writable arrays), and in this process earlier tests had
+    loaded others, which round the last bit differently (CI: 1 ulp apart)."""
     bag = fault_run[0] / "bag"
-    rec = load_recording(bag)
-    core = build_core(
-        OBSERVER,
-        default_settings_path(),
-        None,
-        load_plant_params(default_plant_file()),
-        identified=load_model(default_model_path()),
+    result = subprocess.run(
+        [sys.executable, "-c", "import sys, fdi_replay; fdi_replay.check(sys.argv[1])", str(bag)],
+        cwd=Path(__file__).parent,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
-    steps = replay(
-        core, rec.stamps, rec.measured, rec.measured_velocity, rec.measured_effort, rec.commands
-    )
-    residuals = {
-        stamp(msg): (np.asarray(msg.position), np.asarray(msg.velocity), np.asarray(msg.effort))
-        for _topic, _t, msg in read_messages(bag, topics=["/fdi/residuals"])
-    }
-    estimates = {
-        stamp(msg): np.asarray(msg.effort)
-        for _topic, _t, msg in read_messages(bag, topics=["/fdi/state_estimate"])
-    }
-    assert len(steps) == len(residuals) == len(estimates)
-
-    # The same core, to the last bits: numba runs a call on whichever compiled variant of
-    # a kernel its process has loaded that the arguments convert to (readonly or writable
-    # arrays), and this test's process has loaded others' (earlier tests) than the node
-    # had; those variants may round the last bit differently (CI: 1 ulp, 4e-16 relative).
-    # The decisions below are compared exactly.
-    def same(mine: np.ndarray, theirs: np.ndarray) -> None:
-        np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-18)
-
-    for s in steps:
-        position, sensor, torque = residuals[s.t_ns]
-        same(s.residual_position, position)
-        same(s.residual_sensor, sensor)
-        same(s.residual_torque, torque)
-        same(s.actuator_fault, estimates[s.t_ns])
-    replayed = events_from_steps(steps)
-    assert rec.diagnostics is not None
-    for mine, theirs in zip(replayed, rec.diagnostics, strict=True):
-        assert mine.detections == theirs.detections
-        assert mine.identified_ns == theirs.identified_ns
-        assert mine.identified_as == theirs.identified_as
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.strip().startswith("steps ")
 
 
 def test_a_bad_fault_file_names_the_file_and_the_field(tmp_path: Path) -> None:
