@@ -18,7 +18,7 @@ import yaml
 
 from sinus_bringup.analysis.reanalyze import error_line
 from sinus_bringup.record.bag_io import BagError
-from sinus_bringup.record.live import DEFAULT_PORT
+from sinus_bringup.record.live import add_live_argument
 from sinus_bringup.reports.report import build_report
 from sinus_bringup.run.coordinator import run_scenario
 from sinus_bringup.run.options import RunOptions, add_layout_argument
@@ -56,16 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
     parser.add_argument("--out", type=Path, default=None, help="run directory")
     add_layout_argument(parser)
-    parser.add_argument(
-        "--live",
-        metavar="PORT",
-        type=int,
-        nargs="?",
-        const=DEFAULT_PORT,
-        default=0,
-        help=f"serve the run live at ws://localhost:PORT (default {DEFAULT_PORT}) for the "
-        "Foxglove app",
-    )
+    add_live_argument(parser, "the run live")
     args = parser.parse_args(argv)
     workspace = Path(os.environ.get("SINUS_WS", "."))
     out = args.out or workspace / "bags" / time.strftime("demo_%Y%m%d_%H%M%S")

@@ -20,7 +20,7 @@ from sinus_bringup import scenario_files
 from sinus_bringup.analysis.fdi_score import fault_lines
 from sinus_bringup.analysis.realtime import realtime_line
 from sinus_bringup.analysis.summary import tip_error_text
-from sinus_bringup.record.live import DEFAULT_PORT
+from sinus_bringup.record.live import add_live_argument
 from sinus_bringup.run.coordinator import Run, discard_unstarted
 from sinus_bringup.run.options import (
     INJECTOR_NAMES,
@@ -98,16 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(plausible messages from an unexpected node) or bad (malformed ones); "
         "may be given more than once",
     )
-    parser.add_argument(
-        "--live",
-        metavar="PORT",
-        type=int,
-        nargs="?",
-        const=DEFAULT_PORT,
-        default=0,
-        help=f"watch the run live: the recorder serves every topic at ws://localhost:PORT "
-        f"(default {DEFAULT_PORT}) for the Foxglove app (Open connection, Foxglove WebSocket)",
-    )
+    add_live_argument(parser, "every recorded topic, live, as the recorder receives it")
     parser.add_argument(
         "--restart-after",
         metavar="S",
@@ -133,8 +124,6 @@ def parse_args(argv: list[str] | None) -> RunOptions:
         parser.error("--duration must be positive")
     if not 10.0 <= a.rate <= 5000.0:
         parser.error("--rate must be within 10..5000 Hz")
-    if not 0 <= a.live <= 65535:
-        parser.error("--live PORT must be within 1..65535")
     return RunOptions(
         scenario=a.scenario,
         controller=a.controller,

@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from sinus_common import params
 from sinus_common.contract import Topic
-from sinus_common.local import LOCAL_DELIVERY, LocalDelivery, LocalReader
+from sinus_common.local import LOCAL_DELIVERY, LocalReader
 
 T = TypeVar("T")
 
@@ -59,7 +59,6 @@ def link_local(nodes: Sequence[GraphNode]) -> dict[str, list[str]]:
     graph polls name it and hold, as they do for one whose messages they receive, and
     its messages never reach the reader. Returns topic -> the nodes reading it locally.
     """
-    delivery = LOCAL_DELIVERY
     linked: dict[str, list[str]] = {}
     for reader in nodes:
         for entry in list(reader._inputs):
@@ -70,7 +69,6 @@ def link_local(nodes: Sequence[GraphNode]) -> dict[str, list[str]]:
             reader._inputs.remove(entry)
             for writer in writers:
                 writer._local_readers[entry.topic].append(entry.call)
-                writer._delivery = delivery
             reader.local_inputs.append(entry.topic)
             linked.setdefault(entry.topic, []).append(reader.get_name())
     return linked
@@ -162,7 +160,6 @@ class GraphNode(Node):
         # same process; the inputs that may be linked; the topics read in-process.
         self._local_readers: dict[str, list[LocalReader]] = {}
         self._inputs: list[_Input] = []
-        self._delivery: LocalDelivery | None = None
         self.local_inputs: list[str] = []
         self._fast_logger = NodeLogger(super().get_logger())
         self.declare_struct(params.GraphNodeConfig)
@@ -269,7 +266,7 @@ class GraphNode(Node):
             publisher.publish(msg)
             counts[name] += 1
             if readers:
-                self._delivery.send(readers, msg, counts[name])  # type: ignore[union-attr]
+                LOCAL_DELIVERY.send(readers, msg, counts[name])
 
         self._publishers_to_flush.append(publisher)
         return publish

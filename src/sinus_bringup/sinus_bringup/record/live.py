@@ -19,6 +19,7 @@ it. Pure Python around the SDK: no rclpy.
 
 from __future__ import annotations
 
+import argparse
 import atexit
 import threading
 from collections.abc import Iterable
@@ -28,6 +29,33 @@ from sinus_bringup.record.bag_io import TYPESTORE
 from sinus_common import contract
 
 DEFAULT_PORT = 8765
+
+
+def live_port(text: str) -> int:
+    """A --live value: a TCP port 1-65535, or 0 for no live view."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a port 1 .. 65535 (0: none)")
+    return value
+
+
+def add_live_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """`--live [PORT]`, as scenario, demo and play take it: `what` is served there."""
+    parser.add_argument(
+        "--live",
+        metavar="PORT",
+        type=live_port,
+        nargs="?",
+        const=DEFAULT_PORT,
+        default=0,
+        help=f"serve {what} at ws://localhost:PORT (default {DEFAULT_PORT}) for the "
+        "Foxglove app (Open connection, Foxglove WebSocket)",
+    )
+
+
 #: Per client, the messages queued before the oldest are dropped: a few seconds of the
 #: topics a layout shows, in lock-step at a few hundred steps a second.
 DEFAULT_BACKLOG = 16384

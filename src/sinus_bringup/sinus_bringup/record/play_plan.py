@@ -33,6 +33,7 @@ from sinus_bringup.record.bag_io import (
     read_raw_messages,
     require_topics,
 )
+from sinus_bringup.record.live import add_live_argument
 from sinus_common import contract
 
 NS = 1_000_000_000
@@ -276,14 +277,5 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
         help="start only once each topic T (as published, after --remap; none given: "
         "every played topic) has a subscriber: the nodes to feed are up and discovered",
     )
-    parser.add_argument(
-        "--live",
-        metavar="PORT",
-        type=int,
-        nargs="?",
-        const=8765,  # record.live.DEFAULT_PORT
-        default=0,
-        help="also serve what is played at ws://localhost:PORT (default 8765) for the "
-        "Foxglove app, as a run started with --live does",
-    )
+    add_live_argument(parser, "what is played, as a run started with --live does,")
     return parser.parse_args(list(argv))
